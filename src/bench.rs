@@ -1,0 +1,168 @@
+//! The bundled demo scene and the fixed benchmark scenes of `viscomelt bench`.
+
+use std::time::Instant;
+
+use serde::Serialize;
+
+use crate::Error;
+use crate::mesh::TriMesh;
+use crate::scene::{self, Scene, SceneSource};
+use crate::sim::{Simulation, Stage, StageTimes};
+
+const DEMO_SCENE: &str = include_str!("../examples/demo.toml");
+const DEMO_BUNNY: &[u8] = include_bytes!("../examples/bunny.off");
+
+/// The demo scene (examples/demo.toml) and its bunny mesh, both embedded in the binary so that
+/// `viscomelt demo` works from any directory.
+pub fn demo_scene() -> Result<(Scene, TriMesh), Error> {
+    let scene = scene::from_toml_str(DEMO_SCENE, SceneSource { file: Some("examples/demo.toml".into()) })?;
+    let bunny = crate::mesh::load_bytes(std::path::Path::new("examples/bunny.off"), DEMO_BUNNY)?;
+    Ok((scene, bunny))
+}
+
+/// A block of wax on a plate at 90 °C, about 100k particles at 5 mm.
+const HOT_PLATE_SCENE: &str = r#"
+[scene]
+frames = 2
+particle_spacing = 0.005
+[[material]]
+name = "wax"
+preset = "paraffin_wax"
+[[object]]
+name = "block"
+material = "wax"
+primitive = { box = { min = [-0.15, -0.15, 0.0], max = [0.15, 0.15, 0.14] } }
+temperature = { uniform = 40.0 }
+[[collider]]
+ground = { height = 0.0 }
+temperature = 90.0
+[thermal]
+ambient = 20.0
+"#;
+
+/// One benchmark scene's result.
+#[derive(Debug, Clone, Serialize)]
+pub struct BenchResult {
+    /// Scene name.
+    pub name: String,
+    /// Simulated particles.
+    pub particles: usize,
+    /// Boundary particles.
+    pub boundary_particles: usize,
+    /// Steps measured.
+    pub steps: u32,
+    /// Wall time of the measured steps, s.
+    pub wall_seconds: f64,
+    /// Mean wall time per step, ms.
+    pub ms_per_step: f64,
+    /// Particles × steps / wall time.
+    pub particle_steps_per_second: f64,
+    /// Mean dt of the measured steps, s.
+    pub mean_dt: f64,
+    /// ms per step per stage (`None`: the stage is off).
+    pub stage_ms_per_step: Vec<(String, Option<f64>)>,
+}
+
+/// All results, with the machine's core count and the threads used.
+#[derive(Debug, Clone, Serialize)]
+pub struct BenchReport {
+    /// Logical cores of the machine.
+    pub cores: usize,
+    /// Rayon threads used.
+    pub threads: usize,
+    /// Per scene.
+    pub results: Vec<BenchResult>,
+}
+
+impl BenchReport {
+    /// A plain-text table.
+    pub fn table(&self) -> String {
+        let mut out = format!("viscomelt bench: {} cores, {} threads\n", self.cores, self.threads);
+        out.push_str(&format!(
+            "{:<18} {:>9} {:>9} {:>6} {:>10} {:>14} {:>10}\n",
+            "scene", "particles", "boundary", "steps", "ms/step", "particle-st/s", "mean dt"
+        ));
+        for r in &self.results {
+            out.push_str(&format!(
+                "{:<18} {:>9} {:>9} {:>6} {:>10.2} {:>14.3e} {:>10.2e}\n",
+                r.name, r.particles, r.boundary_particles, r.steps, r.ms_per_step, r.particle_steps_per_second, r.mean_dt
+            ));
+            let stages: Vec<String> = r
+                .stage_ms_per_step
+                .iter()
+                .map(|(name, ms)| match ms {
+                    Some(ms) => format!("{name} {ms:.2}"),
+                    None => format!("{name} off"),
+                })
+                .collect();
+            out.push_str(&format!("    ms/step by stage: {}\n", stages.join(", ")));
+        }
+        out
+    }
+}
+
+/// Times `steps` steps (after two warm-up steps) of a simulation.
+pub fn measure(name: &str, simulation: &mut Simulation, steps: u32) -> Result<BenchResult, Error> {
+    for _ in 0..2 {
+        simulation.step(f64::INFINITY)?;
+    }
+    let before = *simulation.run_times();
+    let started = Instant::now();
+    let mut simulated = 0.0;
+    for _ in 0..steps {
+        simulated += simulation.step(f64::INFINITY)?.0;
+    }
+    let wall_seconds = started.elapsed().as_secs_f64();
+    let after = *simulation.run_times();
+    let stage_ms_per_step = Stage::ALL
+        .iter()
+        .filter(|&&s| s != Stage::Export)
+        .map(|&s| {
+            let ms = match (after.get(s), before.get(s)) {
+                (Some(a), Some(b)) => Some(1000.0 * (a - b) / f64::from(steps)),
+                (Some(a), None) => Some(1000.0 * a / f64::from(steps)),
+                _ => None,
+            };
+            (s.name().to_owned(), ms)
+        })
+        .collect();
+    let particles = simulation.particles().len();
+    Ok(BenchResult {
+        name: name.to_owned(),
+        particles,
+        boundary_particles: simulation.boundary().len(),
+        steps,
+        wall_seconds,
+        ms_per_step: 1000.0 * wall_seconds / f64::from(steps),
+        particle_steps_per_second: particles as f64 * f64::from(steps) / wall_seconds,
+        mean_dt: simulated / f64::from(steps),
+        stage_ms_per_step,
+    })
+}
+
+/// Runs the fixed benchmark scenes (those whose name contains `only`, if given).
+pub fn run_benchmarks(steps: u32, only: Option<&str>) -> Result<BenchReport, Error> {
+    let steps = steps.max(1);
+    let mut results = Vec::new();
+    let wanted = |name: &str| only.is_none_or(|o| name.contains(o));
+    if wanted("bunny") {
+        let (scene, bunny) = demo_scene()?;
+        let mut simulation = Simulation::with_meshes(&scene, vec![(0, bunny)])?;
+        results.push(measure("bunny", &mut simulation, steps)?);
+    }
+    if wanted("hot_plate_block") {
+        let scene = scene::from_toml_str(HOT_PLATE_SCENE, SceneSource { file: Some("<bench hot_plate_block>".into()) })?;
+        let mut simulation = Simulation::new(&scene)?;
+        results.push(measure("hot_plate_block", &mut simulation, steps)?);
+    }
+    Ok(BenchReport {
+        cores: std::thread::available_parallelism().map_or(1, usize::from),
+        threads: rayon::current_num_threads(),
+        results,
+    })
+}
+
+/// Per-stage times as a map, for JSON.
+pub fn stage_map(times: &StageTimes) -> Vec<(String, Option<f64>)> {
+    Stage::ALL.iter().map(|&s| (s.name().to_owned(), times.get(s))).collect()
+}

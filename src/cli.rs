@@ -1,0 +1,210 @@
+//! The `viscomelt` command line: a thin layer over [`crate::run_scene`], [`crate::bench`] and
+//! the scene loader. Exit codes: 0 ok, 2 bad input, 1 internal failure.
+
+use std::path::PathBuf;
+use std::process::ExitCode;
+
+use anyhow::Context;
+use clap::{Parser, Subcommand};
+use indicatif::{ProgressBar, ProgressStyle};
+
+use crate::run::{Progress, RunOptions, RunSummary};
+use crate::scene::{self, Scene};
+use crate::sim::Simulation;
+
+/// Melts meshes as viscoplastic SPH fluids and writes USD point caches.
+#[derive(Debug, Parser)]
+#[command(name = "viscomelt", version, about)]
+pub struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Debug, Subcommand)]
+enum Command {
+    /// Simulates a scene file and writes its outputs.
+    Run {
+        /// The scene (TOML).
+        scene: PathBuf,
+        #[command(flatten)]
+        output: OutputFlags,
+    },
+    /// Melts the bundled bunny (hot ears, cold body) into out/.
+    Demo {
+        #[command(flatten)]
+        output: OutputFlags,
+    },
+    /// Validates a scene and prints its particle count and memory estimate; runs nothing.
+    Check {
+        /// The scene (TOML).
+        scene: PathBuf,
+    },
+    /// Throughput on fixed scenes: particle-steps per second and ms per step per stage.
+    Bench {
+        /// Steps measured per scene (after warm-up).
+        #[arg(long, default_value_t = 20)]
+        steps: u32,
+        /// Only the scenes whose name contains this.
+        #[arg(long)]
+        only: Option<String>,
+        /// Print JSON instead of a table.
+        #[arg(long)]
+        json: bool,
+    },
+}
+
+#[derive(Debug, clap::Args)]
+struct OutputFlags {
+    /// Output directory (overrides [output] dir).
+    #[arg(long)]
+    out: Option<PathBuf>,
+    /// Number of frames (overrides [scene] frames).
+    #[arg(long)]
+    frames: Option<u32>,
+    /// No progress bar or summary.
+    #[arg(long, short)]
+    quiet: bool,
+    /// Frame statistics and the summary as JSON lines on stdout.
+    #[arg(long)]
+    json: bool,
+}
+
+/// Parses `args` (program name first) and runs the command.
+pub fn main_with_args<I, T>(args: I) -> ExitCode
+where
+    I: IntoIterator<Item = T>,
+    T: Into<std::ffi::OsString> + Clone,
+{
+    let cli = match Cli::try_parse_from(args) {
+        Ok(cli) => cli,
+        Err(e) => {
+            let code = if e.use_stderr() { 2 } else { 0 };
+            let _ = e.print();
+            return ExitCode::from(code);
+        }
+    };
+    match execute(cli) {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(error) => {
+            eprintln!("error: {error:#}");
+            let bad_input = error.downcast_ref::<crate::Error>().is_some_and(crate::Error::is_bad_input);
+            ExitCode::from(if bad_input { 2 } else { 1 })
+        }
+    }
+}
+
+fn execute(cli: Cli) -> anyhow::Result<()> {
+    match cli.command {
+        Command::Run { scene, output } => {
+            let loaded = scene::from_toml_file(&scene).map_err(crate::Error::from)?;
+            run(&loaded, &output, None)
+        }
+        Command::Demo { output } => {
+            let (scene, bunny) = crate::bench::demo_scene().map_err(crate::Error::from)?;
+            run(&scene, &output, Some(bunny))
+        }
+        Command::Check { scene } => check(&scene),
+        Command::Bench { steps, only, json } => {
+            let report = crate::bench::run_benchmarks(steps, only.as_deref()).map_err(crate::Error::from)?;
+            if json {
+                println!("{}", serde_json::to_string_pretty(&report)?);
+            } else {
+                print!("{}", report.table());
+            }
+            Ok(())
+        }
+    }
+}
+
+fn run(scene: &Scene, flags: &OutputFlags, mesh: Option<crate::mesh::TriMesh>) -> anyhow::Result<()> {
+    let options = RunOptions { out_dir: flags.out.clone(), frames: flags.frames };
+    let frames = options.frames.unwrap_or(scene.scene.frames);
+    let bar = if flags.quiet || flags.json {
+        ProgressBar::hidden()
+    } else {
+        let bar = ProgressBar::new(u64::from(frames));
+        bar.set_style(
+            ProgressStyle::with_template("{bar:30} frame {pos}/{len} {msg} [{elapsed_precise} < {eta_precise}]")
+                .expect("valid template"),
+        );
+        bar
+    };
+    let json = flags.json;
+    let mut on_progress = |p: Progress<'_>| {
+        bar.set_position(u64::from(p.frame));
+        bar.set_message(format!("substeps {} dt {:.2e}–{:.2e} s", p.stats.substeps, p.stats.dt_min.min(p.stats.dt_max), p.stats.dt_max));
+        if json {
+            println!("{}", serde_json::to_string(p.stats).expect("stats serialise"));
+        }
+    };
+    let summary = match mesh {
+        Some(mesh) => crate::run::run_scene_with_meshes(scene, &options, vec![(0, mesh)], &mut on_progress),
+        None => crate::run_scene(scene, &options, &mut on_progress),
+    }
+    .map_err(anyhow::Error::from)
+    .context("the run stopped; every frame written so far is readable")?;
+    bar.finish_and_clear();
+    if json {
+        println!("{}", serde_json::json!({ "summary": summary_json(&summary) }));
+    } else if !flags.quiet {
+        print_summary(&summary);
+    }
+    Ok(())
+}
+
+fn summary_json(summary: &RunSummary) -> serde_json::Value {
+    serde_json::json!({
+        "particles": summary.particles,
+        "boundary_particles": summary.boundary_particles,
+        "frames": summary.frames,
+        "steps": summary.steps,
+        "wall_seconds": summary.wall_seconds,
+        "usd": summary.usd_path,
+        "stages": summary.stages,
+        "last_frame": summary.last_frame,
+        "notes": summary.notes,
+    })
+}
+
+fn print_summary(summary: &RunSummary) {
+    println!(
+        "wrote {} ({} frames, {} particles, {} boundary particles) in {:.1} s, {} steps",
+        summary.usd_path.display(),
+        summary.frames,
+        summary.particles,
+        summary.boundary_particles,
+        summary.wall_seconds,
+        summary.steps
+    );
+    let last = &summary.last_frame;
+    println!(
+        "last frame: max speed {:.3} m/s, melted {:.1} %, density error mean {:.3} % max {:.3} %, energy residual {:.3e} J",
+        last.max_speed,
+        100.0 * last.melted_fraction,
+        100.0 * last.density_error_mean,
+        100.0 * last.density_error_max,
+        last.energy_balance_residual
+    );
+    println!("stages:\n{}", summary.stages.summary());
+    for note in &summary.notes {
+        println!("note: {note}");
+    }
+}
+
+fn check(path: &std::path::Path) -> anyhow::Result<()> {
+    let scene = scene::from_toml_file(path).map_err(crate::Error::from)?;
+    let simulation = Simulation::new(&scene).map_err(crate::Error::from)?;
+    let particles = simulation.particles().len();
+    let boundary = simulation.boundary().len();
+    let bytes = particles * crate::sim::BYTES_PER_PARTICLE + boundary * 32;
+    println!("{}: ok", path.display());
+    for (name, count) in simulation.object_names().iter().zip(&simulation.setup_report().particles_per_object) {
+        println!("  object {name:?}: {count} particles");
+    }
+    println!("  {particles} particles, {boundary} boundary particles");
+    println!("  memory estimate: {:.1} MiB", bytes as f64 / 1048576.0);
+    for note in crate::run::setup_notes(&scene, &simulation) {
+        println!("  note: {note}");
+    }
+    Ok(())
+}

@@ -1,0 +1,30 @@
+//! The crate's error: one enum per module, gathered here.
+
+/// Any viscomelt error. Each variant wraps one module's error enum.
+#[derive(Debug, thiserror::Error)]
+#[non_exhaustive]
+pub enum Error {
+    /// A scene file or value is wrong.
+    #[error(transparent)]
+    Scene(#[from] crate::scene::SceneError),
+    /// A mesh could not be read or used.
+    #[error(transparent)]
+    Mesh(#[from] crate::mesh::MeshError),
+    /// The simulation could not be set up or became unstable.
+    #[error(transparent)]
+    Sim(#[from] crate::sim::SimError),
+    /// An output could not be written.
+    #[error(transparent)]
+    Export(#[from] crate::export::ExportError),
+}
+
+impl Error {
+    /// Whether the error is the user's input (exit code 2) rather than an internal failure.
+    pub fn is_bad_input(&self) -> bool {
+        match self {
+            Error::Scene(_) | Error::Mesh(_) => true,
+            Error::Sim(e) => !matches!(e, crate::sim::SimError::Unstable { .. } | crate::sim::SimError::Threads { .. }),
+            Error::Export(_) => true,
+        }
+    }
+}

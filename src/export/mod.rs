@@ -1,0 +1,128 @@
+//! Outputs: the USD point cache ([`usd`]) and the per-frame statistics as JSON lines.
+//!
+//! [`FrameExport`] gathers one frame of a [`Simulation`] in id order, object by object, computing
+//! only the attributes the scene asked for.
+
+pub mod usd;
+
+use std::io::Write;
+use std::path::{Path, PathBuf};
+
+use glam::Vec3;
+
+use crate::scene::{PointAttribute, Scene};
+use crate::sim::{FrameStats, Simulation};
+
+pub use usd::{PointAttributes, PointsFrame, StageSettings, UsdCacheWriter, UsdError};
+
+/// Problems writing outputs.
+#[derive(Debug, thiserror::Error)]
+pub enum ExportError {
+    /// The USD cache.
+    #[error(transparent)]
+    Usd(#[from] UsdError),
+    /// The statistics file.
+    #[error("[output] field `stats`: cannot write {}: {source}", path.display())]
+    Stats { path: PathBuf, source: std::io::Error },
+}
+
+/// One frame's per-point arrays in id order.
+#[derive(Debug, Default)]
+pub struct FrameExport {
+    positions: Vec<Vec3>,
+    velocities: Vec<Vec3>,
+    ids: Vec<i64>,
+    temperature: Vec<f32>,
+    phase: Vec<f32>,
+    /// Start of each object's run in the arrays, plus the end.
+    object_starts: Vec<usize>,
+}
+
+impl FrameExport {
+    /// Gathers the current state of `simulation`, sorted by id, with the attributes in `wanted`.
+    pub fn gather(&mut self, simulation: &Simulation, wanted: PointAttributes) {
+        let particles = simulation.particles();
+        let n = particles.len();
+        // Ids are 0..n, assigned object after object, so id order is object order.
+        let mut order = vec![0u32; n];
+        for (i, &id) in particles.id.iter().enumerate() {
+            order[id as usize] = i as u32;
+        }
+        self.positions.clear();
+        self.positions.extend(order.iter().map(|&i| particles.position[i as usize]));
+        self.ids.clear();
+        self.ids.extend(order.iter().map(|&i| particles.id[i as usize]));
+        self.velocities.clear();
+        if wanted.velocity {
+            self.velocities.extend(order.iter().map(|&i| particles.velocity[i as usize]));
+        }
+        self.temperature.clear();
+        if wanted.temperature {
+            let uniform = simulation.settings().uniform_temperature;
+            self.temperature
+                .extend(order.iter().map(|&i| particles.temperature.get(i as usize).copied().unwrap_or(uniform) as f32));
+        }
+        self.phase.clear();
+        if wanted.phase {
+            let melt = simulation.melt_fraction();
+            self.phase.extend(order.iter().map(|&i| melt[i as usize]));
+        }
+        self.object_starts.clear();
+        let mut start = 0;
+        self.object_starts.push(0);
+        for &count in &simulation.setup_report().particles_per_object {
+            start += count;
+            self.object_starts.push(start);
+        }
+    }
+
+    /// The gathered frame, one [`PointsFrame`] per object.
+    pub fn objects(&self, width: f32) -> Vec<PointsFrame<'_>> {
+        fn slice(v: &[f32], r: std::ops::Range<usize>) -> Option<&[f32]> {
+            if v.is_empty() { None } else { Some(&v[r]) }
+        }
+        self.object_starts
+            .windows(2)
+            .map(|w| {
+                let range = w[0]..w[1];
+                PointsFrame {
+                    positions: &self.positions[range.clone()],
+                    velocities: if self.velocities.is_empty() { None } else { Some(&self.velocities[range.clone()]) },
+                    ids: &self.ids[range.clone()],
+                    width,
+                    temperature: slice(&self.temperature, range.clone()),
+                    phase: slice(&self.phase, range),
+                }
+            })
+            .collect()
+    }
+}
+
+/// The attributes a scene asked for.
+pub fn requested_attributes(scene: &Scene) -> PointAttributes {
+    PointAttributes {
+        velocity: scene.wants(PointAttribute::Velocity),
+        temperature: scene.wants(PointAttribute::Temperature),
+        phase: scene.wants(PointAttribute::Phase),
+    }
+}
+
+/// Appends frame statistics as JSON lines, flushed per frame so a cut-off run keeps them.
+pub struct StatsWriter {
+    path: PathBuf,
+    file: std::fs::File,
+}
+
+impl StatsWriter {
+    /// Creates (truncates) `path`.
+    pub fn create(path: &Path) -> Result<Self, ExportError> {
+        let file = std::fs::File::create(path).map_err(|source| ExportError::Stats { path: path.to_path_buf(), source })?;
+        Ok(Self { path: path.to_path_buf(), file })
+    }
+
+    /// Writes one frame's line.
+    pub fn write(&mut self, stats: &FrameStats) -> Result<(), ExportError> {
+        let line = serde_json::to_string(stats).expect("frame stats serialise");
+        writeln!(self.file, "{line}").map_err(|source| ExportError::Stats { path: self.path.clone(), source })
+    }
+}

@@ -1,0 +1,523 @@
+//! Mesh file import: OBJ (tobj), PLY (ply-rs-bw), STL (stl_io) and OFF (own parser).
+//!
+//! The whole file is read into memory first, so an empty file, binary garbage or a truncated file
+//! becomes a [`MeshError`] naming the file, never a panic. Polygons are fan-triangulated.
+
+use std::path::Path;
+
+use glam::Vec3;
+use ply_rs_bw::parser::{Parser, Reader};
+use ply_rs_bw::ply::{Property, PropertyAccess, PropertyAccessResult};
+
+use super::{MeshError, TriMesh};
+
+/// Reads a triangle mesh from `path`, choosing the format by extension (case-insensitive):
+///
+/// * `.obj`: Wavefront OBJ via tobj; all objects and groups merged, polygons fan-triangulated,
+///   points and lines ignored, materials not read.
+/// * `.ply`: ascii or binary PLY via ply-rs-bw; `vertex` (x, y, z) and `face` (`vertex_indices` or
+///   `vertex_index`) elements; a per-vertex scalar named `temperature` goes to
+///   [`TriMesh::vertex_values`].
+/// * `.stl`: ascii or binary STL via stl_io; coincident corners are welded (exact bit match), so the
+///   mesh has connectivity.
+/// * `.off`: Object File Format (also COFF/NOFF/STOFF headers): `#` comments, polygons
+///   fan-triangulated, per-vertex and per-face colours ignored.
+///
+/// The result passes the checks of [`TriMesh::from_arrays`].
+pub fn load(path: &Path) -> Result<TriMesh, MeshError> {
+    let bytes = std::fs::read(path).map_err(|source| MeshError::Io {
+        path: path.to_path_buf(),
+        source,
+    })?;
+    load_bytes(path, &bytes)
+}
+
+/// Parses a mesh file's contents already in memory (an embedded asset, a DCC upload); `path`
+/// chooses the format by its extension, exactly as [`load`] does, and names the mesh in errors.
+pub fn load_bytes(path: &Path, bytes: &[u8]) -> Result<TriMesh, MeshError> {
+    let extension = path
+        .extension()
+        .map(|extension| extension.to_string_lossy().to_ascii_lowercase())
+        .unwrap_or_default();
+    let reader = match extension.as_str() {
+        "obj" => load_obj,
+        "ply" => load_ply,
+        "stl" => load_stl,
+        "off" => load_off,
+        _ => {
+            return Err(MeshError::UnsupportedFormat {
+                path: path.to_path_buf(),
+                extension,
+            });
+        }
+    };
+    if bytes.iter().all(u8::is_ascii_whitespace) {
+        return Err(MeshError::Empty {
+            path: Some(path.to_path_buf()),
+        });
+    }
+    reader(path, bytes)
+}
+
+fn parse_error(path: &Path, line: Option<usize>, detail: impl Into<String>) -> MeshError {
+    MeshError::Parse {
+        path: path.to_path_buf(),
+        line,
+        detail: detail.into(),
+    }
+}
+
+/// Turns polygons (already checked against the vertex count) into a validated mesh.
+fn from_polygons(
+    path: &Path,
+    vertices: Vec<Vec3>,
+    polygons: &[Vec<u32>],
+) -> Result<TriMesh, MeshError> {
+    let mut triangles = Vec::with_capacity(polygons.len());
+    let mut skipped = 0;
+    for polygon in polygons {
+        match polygon.as_slice() {
+            [first, rest @ ..] if rest.len() >= 2 => {
+                triangles.extend(rest.windows(2).map(|pair| [*first, pair[0], pair[1]]));
+            }
+            _ => skipped += 1,
+        }
+    }
+    let mut mesh = TriMesh::from_arrays(vertices, triangles, Some(path.to_path_buf()))?;
+    // Faces with fewer than three corners have no area; count them with the dropped degenerates.
+    mesh.dropped_degenerate += skipped;
+    Ok(mesh)
+}
+
+/// Checks each polygon's indices against the vertex count, reporting the polygon's index in the file.
+fn check_indices(
+    path: &Path,
+    polygons: &[Vec<i64>],
+    vertex_count: usize,
+) -> Result<Vec<Vec<u32>>, MeshError> {
+    polygons
+        .iter()
+        .enumerate()
+        .map(|(face, polygon)| {
+            polygon
+                .iter()
+                .map(|&index| {
+                    usize::try_from(index)
+                        .ok()
+                        .filter(|&i| i < vertex_count)
+                        .map(|i| i as u32)
+                        .ok_or(MeshError::IndexOutOfRange {
+                            path: Some(path.to_path_buf()),
+                            face,
+                            index,
+                            vertex_count,
+                        })
+                })
+                .collect()
+        })
+        .collect()
+}
+
+fn load_obj(path: &Path, bytes: &[u8]) -> Result<TriMesh, MeshError> {
+    // Position indices stay as in the file (no single index), so shared corners stay shared.
+    let options = tobj::LoadOptions {
+        triangulate: true,
+        ignore_points: true,
+        ignore_lines: true,
+        ..Default::default()
+    };
+    // Materials do not matter for sampling; a missing .mtl must not fail the load.
+    let (models, _materials) = tobj::load_obj_buf(&mut &bytes[..], &options, |_| {
+        Err(tobj::LoadError::OpenFileFailed)
+    })
+    .map_err(|error| parse_error(path, None, format!("OBJ: {error}")))?;
+    let mut vertices = Vec::new();
+    let mut triangles = Vec::new();
+    for model in &models {
+        let offset = vertices.len() as u32;
+        let positions = &model.mesh.positions;
+        vertices.extend(
+            positions
+                .chunks_exact(3)
+                .map(|p| Vec3::new(p[0], p[1], p[2])),
+        );
+        triangles.extend(
+            model
+                .mesh
+                .indices
+                .chunks_exact(3)
+                .map(|t| [t[0] + offset, t[1] + offset, t[2] + offset]),
+        );
+    }
+    if models.len() > 1 {
+        weld_exact(&mut vertices, &mut triangles);
+    }
+    TriMesh::from_arrays(vertices, triangles, Some(path.to_path_buf()))
+}
+
+/// Merges bit-identical positions: tobj gives each OBJ object its own copy of shared vertices.
+fn weld_exact(vertices: &mut Vec<Vec3>, triangles: &mut [[u32; 3]]) {
+    let mut first_use = std::collections::HashMap::with_capacity(vertices.len());
+    let mut remap = Vec::with_capacity(vertices.len());
+    let mut welded = Vec::with_capacity(vertices.len());
+    for vertex in vertices.iter() {
+        let key = vertex.to_array().map(f32::to_bits);
+        let index = *first_use.entry(key).or_insert_with(|| {
+            welded.push(*vertex);
+            welded.len() as u32 - 1
+        });
+        remap.push(index);
+    }
+    for triangle in triangles.iter_mut() {
+        for index in triangle.iter_mut() {
+            *index = remap[*index as usize];
+        }
+    }
+    *vertices = welded;
+}
+
+/// PLY `vertex` element: position and the optional temperature.
+struct PlyVertex {
+    position: [f32; 3],
+    temperature: f32,
+}
+
+impl PropertyAccess for PlyVertex {
+    fn new() -> Self {
+        Self {
+            position: [f32::NAN; 3],
+            temperature: f32::NAN,
+        }
+    }
+
+    fn set_property(&mut self, name: &str, property: Property) -> PropertyAccessResult {
+        let slot = match name {
+            "x" => &mut self.position[0],
+            "y" => &mut self.position[1],
+            "z" => &mut self.position[2],
+            "temperature" => &mut self.temperature,
+            _ => return PropertyAccessResult::Ignored,
+        };
+        match property.to_f32_lossy() {
+            Some(value) => {
+                *slot = value;
+                PropertyAccessResult::Set
+            }
+            None => PropertyAccessResult::UnsupportedType,
+        }
+    }
+}
+
+/// PLY `face` element: the vertex index list (signed, so negative indices can be reported).
+struct PlyFace {
+    indices: Vec<i64>,
+}
+
+impl PropertyAccess for PlyFace {
+    fn new() -> Self {
+        Self {
+            indices: Vec::new(),
+        }
+    }
+
+    fn set_property(&mut self, name: &str, property: Property) -> PropertyAccessResult {
+        if name != "vertex_indices" && name != "vertex_index" {
+            return PropertyAccessResult::Ignored;
+        }
+        self.indices = match property {
+            Property::ListChar(list) => list.into_iter().map(i64::from).collect(),
+            Property::ListUChar(list) => list.into_iter().map(i64::from).collect(),
+            Property::ListShort(list) => list.into_iter().map(i64::from).collect(),
+            Property::ListUShort(list) => list.into_iter().map(i64::from).collect(),
+            Property::ListInt(list) => list.into_iter().map(i64::from).collect(),
+            Property::ListUInt(list) => list.into_iter().map(i64::from).collect(),
+            _ => return PropertyAccessResult::UnsupportedType,
+        };
+        PropertyAccessResult::Set
+    }
+}
+
+/// Any other PLY element: read past and dropped.
+struct PlyIgnored;
+
+impl PropertyAccess for PlyIgnored {
+    fn new() -> Self {
+        PlyIgnored
+    }
+}
+
+fn load_ply(path: &Path, bytes: &[u8]) -> Result<TriMesh, MeshError> {
+    let ply_error = |error: ply_rs_bw::parser::ParseError| {
+        parse_error(path, error.line(), format!("PLY: {error}"))
+    };
+    let vertex_parser = Parser::<PlyVertex>::new();
+    let face_parser = Parser::<PlyFace>::new();
+    let ignored_parser = Parser::<PlyIgnored>::new();
+    let mut reader = Reader::new(bytes);
+    let header = vertex_parser.read_header(&mut reader).map_err(ply_error)?;
+
+    let vertex_element = header
+        .elements
+        .get("vertex")
+        .ok_or_else(|| parse_error(path, None, "PLY: no `vertex` element"))?;
+    for axis in ["x", "y", "z"] {
+        if !vertex_element.properties.contains_key(axis) {
+            return Err(parse_error(
+                path,
+                None,
+                format!("PLY: vertex element has no `{axis}` property"),
+            ));
+        }
+    }
+    let has_temperature = vertex_element.properties.contains_key("temperature");
+    let face_element = header.elements.get("face").ok_or(MeshError::Empty {
+        path: Some(path.to_path_buf()),
+    })?;
+    if !face_element.properties.contains_key("vertex_indices")
+        && !face_element.properties.contains_key("vertex_index")
+    {
+        return Err(parse_error(
+            path,
+            None,
+            "PLY: face element has no `vertex_indices` list",
+        ));
+    }
+
+    let mut vertices = None;
+    let mut faces = None;
+    for (name, element) in &header.elements {
+        match name.as_str() {
+            "vertex" => {
+                vertices = Some(
+                    vertex_parser
+                        .read_payload_for_element(&mut reader, element, &header)
+                        .map_err(ply_error)?,
+                );
+            }
+            "face" => {
+                faces = Some(
+                    face_parser
+                        .read_payload_for_element(&mut reader, element, &header)
+                        .map_err(ply_error)?,
+                );
+            }
+            _ => {
+                ignored_parser
+                    .read_payload_for_element(&mut reader, element, &header)
+                    .map_err(ply_error)?;
+            }
+        }
+        if vertices.is_some() && faces.is_some() {
+            break;
+        }
+    }
+    let (Some(vertices), Some(faces)) = (vertices, faces) else {
+        return Err(parse_error(path, None, "PLY: vertex or face data missing"));
+    };
+    let polygons: Vec<Vec<i64>> = faces.into_iter().map(|face| face.indices).collect();
+    let polygons = check_indices(path, &polygons, vertices.len())?;
+    let temperatures: Option<Vec<f32>> =
+        has_temperature.then(|| vertices.iter().map(|vertex| vertex.temperature).collect());
+    let positions = vertices
+        .iter()
+        .map(|vertex| Vec3::from_array(vertex.position))
+        .collect();
+    let mut mesh = from_polygons(path, positions, &polygons)?;
+    if let Some(temperatures) = temperatures {
+        mesh.set_vertex_values(temperatures)?;
+    }
+    Ok(mesh)
+}
+
+/// Size of a binary STL: 80-byte header, u32 count, 50 bytes per triangle.
+const STL_HEADER: usize = 84;
+const STL_TRIANGLE: usize = 50;
+
+fn load_stl(path: &Path, bytes: &[u8]) -> Result<TriMesh, MeshError> {
+    let declared = bytes
+        .get(80..84)
+        .map(|count| u32::from_le_bytes([count[0], count[1], count[2], count[3]]) as usize);
+    let binary_size =
+        declared.map(|count| STL_HEADER.saturating_add(count.saturating_mul(STL_TRIANGLE)));
+    let starts_like_ascii = bytes.trim_ascii_start().starts_with(b"solid");
+    // Binary files may start with "solid" too: a file of exactly the binary size is binary.
+    let is_binary = binary_size == Some(bytes.len()) || !starts_like_ascii;
+    let mut data = bytes.to_vec();
+    if is_binary {
+        let (Some(declared), Some(binary_size)) = (declared, binary_size) else {
+            return Err(parse_error(
+                path,
+                None,
+                format!(
+                    "not an STL file: binary STL needs at least {STL_HEADER} bytes, the file has {}",
+                    bytes.len()
+                ),
+            ));
+        };
+        if binary_size > bytes.len() {
+            return Err(parse_error(
+                path,
+                None,
+                format!(
+                    "not an STL file or truncated: binary header declares {declared} triangles \
+                 ({binary_size} bytes), the file has {} bytes",
+                    bytes.len()
+                ),
+            ));
+        }
+        // stl_io picks ascii for any header starting with "solid "; the header text is unused.
+        data[..5].copy_from_slice(b"SOLID");
+    } else {
+        // stl_io wants "solid " with a space; a bare "solid" line is valid STL too.
+        let start = bytes.len() - bytes.trim_ascii_start().len();
+        data.drain(..start);
+        if data.get(5).is_none_or(|&byte| byte != b' ') {
+            data.insert(5, b' ');
+        }
+    }
+    let kind = if is_binary { "binary" } else { "ascii" };
+    let indexed = stl_io::read_stl(&mut std::io::Cursor::new(data))
+        .map_err(|error| parse_error(path, None, format!("{kind} STL: {error}")))?;
+    let vertices = indexed
+        .vertices
+        .iter()
+        .map(|vertex| Vec3::from_array(vertex.0))
+        .collect();
+    let triangles = indexed
+        .faces
+        .iter()
+        .map(|face| face.vertices.map(|index| index as u32))
+        .collect();
+    TriMesh::from_arrays(vertices, triangles, Some(path.to_path_buf()))
+}
+
+fn load_off(path: &Path, bytes: &[u8]) -> Result<TriMesh, MeshError> {
+    let text = std::str::from_utf8(bytes).map_err(|error| {
+        parse_error(
+            path,
+            None,
+            format!(
+                "OFF: not a text file (invalid UTF-8 at byte {})",
+                error.valid_up_to()
+            ),
+        )
+    })?;
+    let (vertices, polygons) = parse_off(path, text)?;
+    let polygons = check_indices(path, &polygons, vertices.len())?;
+    from_polygons(path, vertices, &polygons)
+}
+
+/// Parses OFF text into vertices and polygons (indices unchecked). Line-based, as colours after the
+/// indices make the format ambiguous otherwise.
+fn parse_off(path: &Path, text: &str) -> Result<(Vec<Vec3>, Vec<Vec<i64>>), MeshError> {
+    let mut lines = text
+        .lines()
+        .enumerate()
+        .map(|(number, line)| (number + 1, line.split('#').next().unwrap_or("").trim()))
+        .filter(|(_, line)| !line.is_empty());
+    let error =
+        |line: usize, detail: String| parse_error(path, Some(line), format!("OFF: {detail}"));
+    let last_line = text.lines().count();
+
+    let (mut line_number, mut line) = lines.next().ok_or(MeshError::Empty {
+        path: Some(path.to_path_buf()),
+    })?;
+    let mut tokens = line.split_whitespace();
+    // Header: OFF with optional prefixes (ST, C, N, 4, n); it may carry the counts on the same line.
+    if let Some(first) = tokens.clone().next().filter(|word| word.ends_with("OFF")) {
+        tokens.next();
+        if first.starts_with('4') || first.starts_with('n') {
+            return Err(error(
+                line_number,
+                format!("`{first}`: only 3-dimensional OFF is supported"),
+            ));
+        }
+        if tokens.clone().next() == Some("BINARY") {
+            return Err(error(line_number, "binary OFF is not supported".to_owned()));
+        }
+        if tokens.clone().next().is_none() {
+            (line_number, line) = lines
+                .next()
+                .ok_or_else(|| error(line_number, "missing vertex and face counts".to_owned()))?;
+            tokens = line.split_whitespace();
+        }
+    }
+    let counts: Vec<usize> = tokens
+        .take(2)
+        .map(|word| word.parse::<usize>())
+        .collect::<Result<_, _>>()
+        .map_err(|_| {
+            error(
+                line_number,
+                format!("expected vertex and face counts, found `{line}`"),
+            )
+        })?;
+    let [vertex_count, face_count] = counts[..] else {
+        return Err(error(
+            line_number,
+            format!("expected vertex and face counts, found `{line}`"),
+        ));
+    };
+    // A hostile count must not reserve more than the text could hold (≥ 6 bytes per vertex line).
+    let mut vertices = Vec::with_capacity(vertex_count.min(text.len() / 6));
+    for index in 0..vertex_count {
+        let (line_number, line) = lines.next().ok_or_else(|| {
+            error(
+                last_line,
+                format!("file ends after {index} of {vertex_count} vertices"),
+            )
+        })?;
+        let mut coordinates = [0.0f32; 3];
+        let mut words = line.split_whitespace();
+        for coordinate in &mut coordinates {
+            *coordinate = words
+                .next()
+                .and_then(|word| word.parse::<f32>().ok())
+                .ok_or_else(|| {
+                    error(
+                        line_number,
+                        format!("vertex {index}: expected x y z, found `{line}`"),
+                    )
+                })?;
+        }
+        vertices.push(Vec3::from_array(coordinates));
+    }
+    let mut polygons = Vec::with_capacity(face_count.min(text.len() / 6));
+    for face in 0..face_count {
+        let (line_number, line) = lines.next().ok_or_else(|| {
+            error(
+                last_line,
+                format!("file ends after {face} of {face_count} faces"),
+            )
+        })?;
+        let mut words = line.split_whitespace();
+        let corners = words
+            .next()
+            .and_then(|word| word.parse::<usize>().ok())
+            .ok_or_else(|| {
+                error(
+                    line_number,
+                    format!("face {face}: expected a corner count, found `{line}`"),
+                )
+            })?;
+        let polygon = words
+            .by_ref()
+            .take(corners)
+            .map(|word| word.parse::<i64>().ok())
+            .collect::<Option<Vec<i64>>>()
+            .filter(|polygon| polygon.len() == corners)
+            .ok_or_else(|| {
+                error(
+                    line_number,
+                    format!("face {face}: expected {corners} vertex indices, found `{line}`"),
+                )
+            })?;
+        polygons.push(polygon);
+    }
+    Ok((vertices, polygons))
+}
+
+#[cfg(test)]
+pub(super) fn parse_off_text(text: &str) -> Result<(Vec<Vec3>, Vec<Vec<i64>>), MeshError> {
+    parse_off(Path::new("test.off"), text)
+}

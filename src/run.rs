@@ -1,0 +1,153 @@
+//! Running a whole scene: set up, write frame 1, then advance and write frame after frame.
+//! The CLI and the Python package both drive scenes through [`run_scene`].
+
+use std::path::PathBuf;
+use std::time::Instant;
+
+use crate::Error;
+use crate::export::{FrameExport, StageSettings, StatsWriter, UsdCacheWriter, requested_attributes};
+use crate::scene::Scene;
+use crate::sim::{FrameStats, Simulation, StageTimes};
+
+/// Overrides of a scene's output settings for one run.
+#[derive(Debug, Clone, Default)]
+pub struct RunOptions {
+    /// Output directory instead of `[output] dir`.
+    pub out_dir: Option<PathBuf>,
+    /// Frame count instead of `[scene] frames`.
+    pub frames: Option<u32>,
+}
+
+/// What a run did.
+#[derive(Debug, Clone)]
+pub struct RunSummary {
+    /// Simulated particles.
+    pub particles: usize,
+    /// Boundary particles.
+    pub boundary_particles: usize,
+    /// Frames written (frame 1 included).
+    pub frames: u32,
+    /// Steps taken.
+    pub steps: u64,
+    /// Wall time of the whole run, s.
+    pub wall_seconds: f64,
+    /// Wall time per stage.
+    pub stages: StageTimes,
+    /// The USD stage written.
+    pub usd_path: PathBuf,
+    /// Statistics of the last frame.
+    pub last_frame: FrameStats,
+    /// Notes worth showing a user (open meshes, thermal time scale).
+    pub notes: Vec<String>,
+}
+
+/// Progress after each written frame.
+#[derive(Debug, Clone, Copy)]
+pub struct Progress<'a> {
+    /// The frame just written.
+    pub frame: u32,
+    /// Frames in the run.
+    pub frames: u32,
+    /// Its statistics.
+    pub stats: &'a FrameStats,
+}
+
+/// Applies `options` to a copy of `scene`.
+pub fn with_options(scene: &Scene, options: &RunOptions) -> Scene {
+    let mut scene = scene.clone();
+    if let Some(dir) = &options.out_dir {
+        scene.output.dir.clone_from(dir);
+    }
+    if let Some(frames) = options.frames {
+        scene.scene.frames = frames.max(1);
+    }
+    scene
+}
+
+/// Notes about a set-up simulation that a user should see.
+pub fn setup_notes(scene: &Scene, simulation: &Simulation) -> Vec<String> {
+    let mut notes = Vec::new();
+    let report = simulation.setup_report();
+    for (i, object) in scene.objects.iter().enumerate() {
+        if report.open_edges[i] > 0 {
+            notes.push(format!(
+                "object {:?}: the mesh is open ({} boundary edges); {:.2} % of the lattice points tested were undecidable",
+                object.name,
+                report.open_edges[i],
+                100.0 * report.ambiguous_fraction[i]
+            ));
+        }
+    }
+    if let Some(heat) = simulation.settings().heat
+        && heat.time_scale != 1.0
+    {
+        notes.push(format!("thermal.time_scale = {}: heat flows {}× faster than physical", heat.time_scale, heat.time_scale));
+    }
+    notes
+}
+
+/// Runs `scene` to its last frame, writing the USD cache (and statistics if asked) frame by
+/// frame, and calling `progress` after every frame.
+pub fn run_scene(scene: &Scene, options: &RunOptions, progress: &mut dyn FnMut(Progress<'_>)) -> Result<RunSummary, Error> {
+    run_scene_with_meshes(scene, options, Vec::new(), progress)
+}
+
+/// [`run_scene`] with meshes given as arrays for some objects (by object index).
+pub fn run_scene_with_meshes(
+    scene: &Scene,
+    options: &RunOptions,
+    meshes: Vec<(usize, crate::mesh::TriMesh)>,
+    progress: &mut dyn FnMut(Progress<'_>),
+) -> Result<RunSummary, Error> {
+    let started = Instant::now();
+    let scene = with_options(scene, options);
+    let mut simulation = Simulation::with_meshes(&scene, meshes)?;
+    let notes = setup_notes(&scene, &simulation);
+    let attributes = requested_attributes(&scene);
+    let usd_path = scene.output.dir.join(&scene.output.usd);
+    let mut writer = UsdCacheWriter::create(
+        &usd_path,
+        StageSettings { fps: scene.scene.fps, start_frame: 1, object_names: scene.objects.iter().map(|o| o.name.clone()).collect(), attributes },
+    )
+    .map_err(crate::export::ExportError::from)?;
+    let mut stats_writer = match &scene.output.stats {
+        Some(name) => Some(StatsWriter::create(&scene.output.dir.join(name))?),
+        None => None,
+    };
+    let mut export = FrameExport::default();
+    let width = scene.scene.particle_spacing as f32;
+    let frames = scene.scene.frames;
+    let mut export_times = StageTimes::default();
+    let mut write_frame = |simulation: &Simulation, writer: &mut UsdCacheWriter| -> Result<(), Error> {
+        let t = Instant::now();
+        export.gather(simulation, attributes);
+        writer
+            .write_frame(i64::from(simulation.clock().frame), &export.objects(width))
+            .map_err(crate::export::ExportError::from)?;
+        if let Some(w) = stats_writer.as_mut() {
+            w.write(simulation.frame_stats())?;
+        }
+        export_times.add(crate::sim::Stage::Export, t.elapsed().as_secs_f64());
+        Ok(())
+    };
+    write_frame(&simulation, &mut writer)?;
+    progress(Progress { frame: 1, frames, stats: simulation.frame_stats() });
+    while !simulation.finished() {
+        simulation.advance_frame()?;
+        write_frame(&simulation, &mut writer)?;
+        progress(Progress { frame: simulation.clock().frame, frames, stats: simulation.frame_stats() });
+    }
+    let mut stages = *simulation.run_times();
+    stages.accumulate(&export_times);
+    Ok(RunSummary {
+        particles: simulation.particles().len(),
+        boundary_particles: simulation.boundary().len(),
+        frames,
+        steps: simulation.clock().steps,
+        wall_seconds: started.elapsed().as_secs_f64(),
+        stages,
+        usd_path,
+        last_frame: simulation.frame_stats().clone(),
+        notes,
+    })
+}

@@ -1,0 +1,252 @@
+//! Physical checks on a parsed scene: every error names the file, the table and the field.
+
+use std::collections::HashSet;
+
+use super::{PrimitiveSpec, Scene, SceneError, TemperatureSpec};
+
+/// Collects the location of a problem and builds the error.
+struct Checker<'a> {
+    file: &'a str,
+}
+
+impl Checker<'_> {
+    fn fail(&self, table: &str, field: &str, message: impl Into<String>) -> SceneError {
+        SceneError::Invalid {
+            file: self.file.to_owned(),
+            table: table.to_owned(),
+            field: field.to_owned(),
+            message: message.into(),
+        }
+    }
+
+    fn finite(&self, table: &str, field: &str, value: f64) -> Result<(), SceneError> {
+        if value.is_finite() { Ok(()) } else { Err(self.fail(table, field, format!("must be a finite number, got {value}"))) }
+    }
+
+    fn positive(&self, table: &str, field: &str, value: f64) -> Result<(), SceneError> {
+        self.finite(table, field, value)?;
+        if value > 0.0 { Ok(()) } else { Err(self.fail(table, field, format!("must be greater than 0, got {value}"))) }
+    }
+
+    fn non_negative(&self, table: &str, field: &str, value: f64) -> Result<(), SceneError> {
+        self.finite(table, field, value)?;
+        if value >= 0.0 { Ok(()) } else { Err(self.fail(table, field, format!("must be 0 or more, got {value}"))) }
+    }
+
+    fn finite3(&self, table: &str, field: &str, value: [f64; 3]) -> Result<(), SceneError> {
+        value.iter().try_for_each(|&v| self.finite(table, field, v))
+    }
+
+    fn primitive(&self, table: &str, primitive: &PrimitiveSpec) -> Result<(), SceneError> {
+        match primitive {
+            PrimitiveSpec::Box { min, max } => {
+                self.finite3(table, "box.min", *min)?;
+                self.finite3(table, "box.max", *max)?;
+                if (0..3).any(|k| max[k] <= min[k]) {
+                    return Err(self.fail(table, "box.max", format!("must exceed box.min {min:?} on every axis, got {max:?}")));
+                }
+            }
+            PrimitiveSpec::Sphere { center, radius } => {
+                self.finite3(table, "sphere.center", *center)?;
+                self.positive(table, "sphere.radius", *radius)?;
+            }
+            PrimitiveSpec::Cylinder { base, radius, height, .. } => {
+                self.finite3(table, "cylinder.base", *base)?;
+                self.positive(table, "cylinder.radius", *radius)?;
+                self.positive(table, "cylinder.height", *height)?;
+            }
+        }
+        Ok(())
+    }
+}
+
+impl Scene {
+    /// Checks every value for physical sense; the first problem is returned.
+    pub fn validate(&self) -> Result<(), SceneError> {
+        let file = self.source.display_name();
+        let check = Checker { file: &file };
+        let s = &self.scene;
+        check.positive("[scene]", "fps", s.fps)?;
+        if s.frames == 0 {
+            return Err(check.fail("[scene]", "frames", "must be at least 1"));
+        }
+        check.finite3("[scene]", "gravity", s.gravity)?;
+        check.positive("[scene]", "particle_spacing", s.particle_spacing)?;
+
+        let solver = &self.solver;
+        check.positive("[solver]", "cfl", solver.cfl)?;
+        if solver.cfl > 1.0 {
+            return Err(check.fail("[solver]", "cfl", format!("must be at most 1 for a stable step, got {}", solver.cfl)));
+        }
+        check.positive("[solver]", "max_dt", solver.max_dt)?;
+        check.positive("[solver]", "viscosity_tolerance", solver.viscosity_tolerance)?;
+        if solver.viscosity_max_iterations == 0 {
+            return Err(check.fail("[solver]", "viscosity_max_iterations", "must be at least 1"));
+        }
+        if let Some(c) = solver.sound_speed {
+            check.positive("[solver]", "sound_speed", c)?;
+        }
+
+        let mut names = HashSet::new();
+        for (i, spec) in self.materials.iter().enumerate() {
+            let table = format!("[[material]] #{} ({:?})", i + 1, spec.name);
+            if spec.name.trim().is_empty() {
+                return Err(check.fail(&table, "name", "is required"));
+            }
+            if !names.insert(spec.name.as_str()) {
+                return Err(check.fail(&table, "name", format!("{:?} is defined twice", spec.name)));
+            }
+            let m = spec.resolve();
+            check.positive(&table, "density", m.density)?;
+            check.non_negative(&table, "yield_stress", m.yield_stress)?;
+            check.positive(&table, "consistency", m.consistency)?;
+            check.positive(&table, "power_index", m.power_index)?;
+            check.non_negative(&table, "jump_solid", m.jump_solid)?;
+            check.non_negative(&table, "jump_liquid", m.jump_liquid)?;
+            check.finite(&table, "solid_temperature", m.solid_temperature)?;
+            check.finite(&table, "liquid_temperature", m.liquid_temperature)?;
+            if m.liquid_temperature <= m.solid_temperature {
+                return Err(check.fail(
+                    &table,
+                    "liquid_temperature",
+                    format!("must be greater than solid_temperature ({}), got {}", m.solid_temperature, m.liquid_temperature),
+                ));
+            }
+            check.non_negative(&table, "conductivity", m.conductivity)?;
+            check.positive(&table, "specific_heat", m.specific_heat)?;
+            check.non_negative(&table, "latent_heat", m.latent_heat)?;
+        }
+
+        if self.objects.is_empty() {
+            return Err(check.fail("[[object]]", "name", "the scene has no objects: add at least one [[object]]"));
+        }
+        let mut object_names = HashSet::new();
+        for (i, object) in self.objects.iter().enumerate() {
+            let table = format!("[[object]] #{} ({:?})", i + 1, object.name);
+            if object.name.trim().is_empty() {
+                return Err(check.fail(&table, "name", "is required"));
+            }
+            if !object_names.insert(object.name.as_str()) {
+                return Err(check.fail(&table, "name", format!("{:?} is used by two objects", object.name)));
+            }
+            match (&object.mesh, &object.primitive) {
+                (None, None) => return Err(check.fail(&table, "mesh", "give either `mesh` or `primitive`")),
+                (Some(_), Some(_)) => return Err(check.fail(&table, "primitive", "give `mesh` or `primitive`, not both")),
+                (None, Some(p)) => check.primitive(&table, p)?,
+                (Some(_), None) => {}
+            }
+            if object.material.is_empty() {
+                return Err(check.fail(&table, "material", "is required"));
+            }
+            if self.material_index(&object.material).is_none() {
+                let known: Vec<&str> = self.materials.iter().map(|m| m.name.as_str()).collect();
+                return Err(check.fail(
+                    &table,
+                    "material",
+                    format!("no [[material]] is named {:?} (defined: {known:?})", object.material),
+                ));
+            }
+            if let Some(size) = object.fit_size {
+                check.positive(&table, "fit_size", size)?;
+            }
+            check.finite3(&table, "translate", object.translate)?;
+            check.finite3(&table, "rotate_deg", object.rotate_deg)?;
+            check.finite3(&table, "velocity", object.velocity)?;
+            match &object.temperature {
+                Some(TemperatureSpec::Uniform(t)) => check.finite(&table, "temperature.uniform", *t)?,
+                Some(TemperatureSpec::Gradient { from, to, .. }) => {
+                    check.finite(&table, "temperature.gradient.from", *from)?;
+                    check.finite(&table, "temperature.gradient.to", *to)?;
+                }
+                Some(TemperatureSpec::Vertex(true)) if object.mesh.is_none() => {
+                    return Err(check.fail(&table, "temperature.vertex", "per-vertex temperatures need a `mesh`"));
+                }
+                Some(TemperatureSpec::Vertex(false)) => {
+                    return Err(check.fail(&table, "temperature.vertex", "`vertex = false` means nothing: omit `temperature` or give a value"));
+                }
+                _ => {}
+            }
+        }
+
+        for (i, collider) in self.colliders.iter().enumerate() {
+            let table = format!("[[collider]] #{}", i + 1);
+            let kinds = [collider.ground.is_some(), collider.box_walls.is_some(), collider.mesh.is_some()];
+            if kinds.iter().filter(|&&k| k).count() != 1 {
+                return Err(check.fail(&table, "ground", "give exactly one of `ground`, `box` and `mesh`"));
+            }
+            if let Some(ground) = &collider.ground {
+                check.finite(&table, "ground.height", ground.height)?;
+            }
+            if let Some(walls) = &collider.box_walls {
+                check.primitive(&table, &PrimitiveSpec::Box { min: walls.min, max: walls.max })?;
+            }
+            check.non_negative(&table, "friction", collider.friction)?;
+            if collider.friction > 1.0 {
+                return Err(check.fail(&table, "friction", format!("must be in [0, 1] (1 = no slip), got {}", collider.friction)));
+            }
+            if let Some(t) = collider.temperature {
+                check.finite(&table, "temperature", t)?;
+            }
+        }
+
+        if let Some(thermal) = &self.thermal {
+            check.finite("[thermal]", "ambient", thermal.ambient)?;
+            check.non_negative("[thermal]", "surface_transfer", thermal.surface_transfer)?;
+            check.positive("[thermal]", "time_scale", thermal.time_scale)?;
+            for (i, source) in thermal.sources.iter().enumerate() {
+                let table = format!("[[thermal.source]] #{}", i + 1);
+                check.primitive(&table, &source.region)?;
+                check.finite(&table, "power_density", source.power_density)?;
+            }
+        }
+
+        let output = &self.output;
+        if output.usd.trim().is_empty() {
+            return Err(check.fail("[output]", "usd", "needs a file name"));
+        }
+        if !output.usd.ends_with(".usda") {
+            return Err(check.fail(
+                "[output]",
+                "usd",
+                format!("the solver writes text USD (.usda); got {:?} (the Python package writes .usdc through usd-core)", output.usd),
+            ));
+        }
+        if output.vdb.is_some() {
+            return Err(check.fail("[output]", "vdb", "OpenVDB level sets are not available in this build"));
+        }
+        if output.mesh.is_some() {
+            return Err(check.fail("[output]", "mesh", "surface meshes need OpenVDB, which is not available in this build"));
+        }
+        Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use crate::scene::{SceneSource, from_toml_str};
+
+    fn error_of(extra: &str) -> String {
+        let text = format!(
+            "[scene]\nparticle_spacing = 0.01\nframes = 2\n[[material]]\nname = \"wax\"\n{extra}\n[[object]]\nname = \"b\"\nmaterial = \"wax\"\nprimitive = {{ box = {{ min = [0,0,0], max = [0.1,0.1,0.1] }} }}\n"
+        );
+        match from_toml_str(&text, SceneSource { file: Some("melt.toml".into()) }) {
+            Ok(_) => String::new(),
+            Err(e) => e.to_string(),
+        }
+    }
+
+    #[test]
+    fn accepts_a_minimal_scene() {
+        assert_eq!(error_of(""), "");
+    }
+
+    #[test]
+    fn rejects_unphysical_materials_naming_file_table_and_field() {
+        let e = error_of("density = -1.0");
+        assert!(e.starts_with("melt.toml: [[material]] #1 (\"wax\") field `density`"), "{e}");
+        let e = error_of("liquid_temperature = 40.0");
+        assert!(e.contains("field `liquid_temperature`: must be greater than solid_temperature (45)"), "{e}");
+        let e = error_of("jump_solid = -3.0");
+        assert!(e.contains("field `jump_solid`"), "{e}");
+    }
+}

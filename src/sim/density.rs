@@ -1,0 +1,28 @@
+//! SPH density by summation with the boundary contribution of Akinci et al. 2012.
+
+use rayon::prelude::*;
+
+use super::view::{BoundaryView, FluidView};
+
+/// ρᵢ = mᵢ W(0) + Σⱼ mⱼ W(xᵢ − xⱼ) + Σᵦ ρ0ᵢ Vᵦ W(xᵢ − xᵦ)  (Akinci et al. 2012, eq. 6, with
+/// ψᵦ = ρ0 Vᵦ).
+///
+/// Reads positions, masses, rest densities and neighbours of `fluid`, positions and volumes of
+/// `boundary`; writes `density` (kg/m³).
+pub fn compute_density(fluid: FluidView<'_>, boundary: BoundaryView<'_>, density: &mut Vec<f32>) {
+    density.resize(fluid.len(), 0.0);
+    let kernel = fluid.kernel;
+    let self_weight = kernel.value(0.0);
+    density.par_iter_mut().enumerate().for_each(|(i, rho)| {
+        let xi = fluid.position[i];
+        let mut sum = fluid.mass[i] * self_weight;
+        for &j in fluid.neighbours.of(i) {
+            sum += fluid.mass[j as usize] * kernel.value((xi - fluid.position[j as usize]).length());
+        }
+        let mut walls = 0.0;
+        for &b in boundary.neighbours.of(i) {
+            walls += boundary.volume[b as usize] * kernel.value((xi - boundary.position[b as usize]).length());
+        }
+        *rho = sum + fluid.rest_density[i] * walls;
+    });
+}

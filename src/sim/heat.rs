@@ -1,0 +1,137 @@
+//! Heat: conduction between particles (Cleary & Monaghan 1999, "Conduction modelling using
+//! smoothed particle hydrodynamics", J. Comput. Phys. 148, eq. 26), conduction from
+//! fixed-temperature colliders, Newton exchange with the air at the free surface, and volumetric
+//! sources.
+//!
+//! The pair term uses 4 kᵢ kⱼ/(kᵢ + kⱼ) (twice the harmonic mean), which keeps the flux
+//! continuous across a conductivity jump; it is antisymmetric, so Σ mᵢ cᵢ Tᵢ changes only by
+//! what crosses the boundary. dTᵢ/dt = −Σⱼ wᵢⱼ (Tᵢ − Tⱼ) + external terms, and explicit Euler
+//! keeps every temperature inside its neighbours' range (the maximum principle) while
+//! dt Σⱼ wᵢⱼ ≤ 1: the step limit reported here.
+
+use glam::Vec3;
+use rayon::prelude::*;
+
+use super::material::Material;
+use super::view::{BoundaryView, FluidView};
+use super::viscosity::PAIR_REGULARISATION;
+
+/// Heat-exchange settings in force for a step.
+#[derive(Clone, Copy)]
+pub struct HeatTerms<'a> {
+    /// SPH density, kg/m³.
+    pub density: &'a [f32],
+    /// Material index of each particle.
+    pub material: &'a [u16],
+    /// Materials.
+    pub materials: &'a [Material],
+    /// Fixed temperature of each collider (`None`: insulating).
+    pub collider_temperature: &'a [Option<f64>],
+    /// Air temperature, °C.
+    pub ambient: f64,
+    /// Newton transfer coefficient at the free surface, W/(m²·K).
+    pub surface_transfer: f64,
+    /// Volumetric source power at each particle, W/m³ (empty: no sources).
+    pub source_power_density: &'a [f64],
+    /// smoothing_length², m².
+    pub smoothing_length_squared: f32,
+}
+
+/// A particle's exposed surface area, m², from the colour-field gradient: Aᵢ = Vᵢ |Σⱼ Vⱼ ∇W|
+/// over fluid and boundary neighbours. The gradient of the smoothed indicator integrates to the
+/// surface area (|∇c| is a surface delta), so Σ Aᵢ approximates the free surface, and faces
+/// resting on a collider are covered by its boundary particles. Values under a quarter of a
+/// lattice face (interior noise) are treated as interior.
+#[inline]
+pub fn exposed_area(i: usize, fluid: FluidView<'_>, boundary: BoundaryView<'_>, density: &[f32], particle_spacing: f32) -> f32 {
+    let kernel = fluid.kernel;
+    let xi = fluid.position[i];
+    let mut colour_gradient = Vec3::ZERO;
+    for &j in fluid.neighbours.of(i) {
+        let j = j as usize;
+        let offset = xi - fluid.position[j];
+        colour_gradient += fluid.mass[j] / density[j] * kernel.gradient(offset, offset.length());
+    }
+    for &b in boundary.neighbours.of(i) {
+        let offset = xi - boundary.position[b as usize];
+        colour_gradient += boundary.volume[b as usize] * kernel.gradient(offset, offset.length());
+    }
+    let area = fluid.mass[i] / density[i] * colour_gradient.length();
+    if area < 0.25 * particle_spacing * particle_spacing { 0.0 } else { area }
+}
+
+/// Heating rate of every particle.
+///
+/// Reads fluid positions, masses, neighbours, `temperature`, boundary particles and `terms`;
+/// writes `rate` (dT/dt on the thermal clock, K/s) and `external_power` (W gained from
+/// colliders, air and sources, for the energy balance). Returns max Σⱼ wᵢⱼ (1/s) for the
+/// explicit step limit.
+pub fn heating_rate(
+    fluid: FluidView<'_>,
+    boundary: BoundaryView<'_>,
+    terms: HeatTerms<'_>,
+    temperature: &[f64],
+    particle_spacing: f32,
+    rate: &mut Vec<f64>,
+    external_power: &mut Vec<f64>,
+) -> f64 {
+    let n = fluid.len();
+    rate.resize(n, 0.0);
+    external_power.resize(n, 0.0);
+    let kernel = fluid.kernel;
+    let regularisation = PAIR_REGULARISATION * terms.smoothing_length_squared;
+    let exchanges_with_air = terms.surface_transfer > 0.0;
+    rate.par_iter_mut()
+        .zip(external_power.par_iter_mut())
+        .enumerate()
+        .map(|(i, (rate_i, power_i))| {
+            let xi = fluid.position[i];
+            let ti = temperature[i];
+            let material = &terms.materials[terms.material[i] as usize];
+            let ki = material.properties.conductivity;
+            let heat_capacity = f64::from(fluid.mass[i]) * material.apparent_specific_heat(ti);
+            let volume_i = f64::from(fluid.mass[i] / terms.density[i]);
+            // Power into particle i (W) and its diagonal weight Σ wᵢⱼ · (mᵢ cᵢ).
+            let mut internal = 0.0f64;
+            let mut diagonal = 0.0f64;
+            for &j in fluid.neighbours.of(i) {
+                let j = j as usize;
+                let kj = terms.materials[terms.material[j] as usize].properties.conductivity;
+                let conductance_factor = if ki + kj > 0.0 { 4.0 * ki * kj / (ki + kj) } else { 0.0 };
+                let offset = xi - fluid.position[j];
+                let distance_squared = offset.length_squared();
+                let distance = distance_squared.sqrt();
+                // −x·∇W/(r² + ε) ≥ 0.
+                let shape = -f64::from(kernel.derivative(distance) * distance / (distance_squared + regularisation));
+                let volume_j = f64::from(fluid.mass[j] / terms.density[j]);
+                let conductance = volume_i * volume_j * conductance_factor * shape;
+                internal += conductance * (temperature[j] - ti);
+                diagonal += conductance;
+            }
+            let mut external = 0.0f64;
+            for &b in boundary.neighbours.of(i) {
+                let b = b as usize;
+                let Some(wall_temperature) = terms.collider_temperature[boundary.collider[b] as usize] else { continue };
+                let offset = xi - boundary.position[b];
+                let distance_squared = offset.length_squared();
+                let distance = distance_squared.sqrt();
+                let shape = -f64::from(kernel.derivative(distance) * distance / (distance_squared + regularisation));
+                // The collider conducts like the material touching it: 4k²/(2k) = 2k.
+                let conductance = volume_i * f64::from(boundary.volume[b]) * 2.0 * ki * shape;
+                external += conductance * (wall_temperature - ti);
+                diagonal += conductance;
+            }
+            if exchanges_with_air {
+                let area = f64::from(exposed_area(i, fluid, boundary, terms.density, particle_spacing));
+                external += terms.surface_transfer * area * (terms.ambient - ti);
+                diagonal += terms.surface_transfer * area;
+            }
+            if let Some(&source) = terms.source_power_density.get(i) {
+                external += source * f64::from(fluid.mass[i]) / f64::from(fluid.rest_density[i]);
+            }
+            *rate_i = (internal + external) / heat_capacity;
+            *power_i = external;
+            diagonal / heat_capacity
+        })
+        .reduce(|| 0.0, f64::max)
+}

@@ -1,0 +1,46 @@
+//! Time integration and the state guard.
+
+use glam::Vec3;
+use rayon::prelude::*;
+
+/// Symplectic Euler: v ← v + dt a, then x ← x + dt v.
+///
+/// Reads `acceleration`; writes `velocity` and `position`.
+pub fn symplectic_euler(dt: f32, acceleration: &[Vec3], velocity: &mut [Vec3], position: &mut [Vec3]) {
+    velocity.par_iter_mut().zip(position.par_iter_mut()).zip(acceleration.par_iter()).for_each(|((v, x), a)| {
+        *v += dt * *a;
+        *x += dt * *v;
+    });
+}
+
+/// x ← x + dt v (after an implicit velocity update).
+///
+/// Reads `velocity`; writes `position`.
+pub fn drift(dt: f32, velocity: &[Vec3], position: &mut [Vec3]) {
+    position.par_iter_mut().zip(velocity.par_iter()).for_each(|(x, v)| *x += dt * *v);
+}
+
+/// T ← T + dt_thermal · dT/dt.
+///
+/// Reads `rate`; writes `temperature`.
+pub fn advance_temperature(dt_thermal: f64, rate: &[f64], temperature: &mut [f64]) {
+    temperature.par_iter_mut().zip(rate.par_iter()).for_each(|(t, r)| *t += dt_thermal * r);
+}
+
+/// Whether a step's result is acceptable: every value finite, and no particle moved further than
+/// `max_displacement` (m) — a step that breaks the CFL condition is redone with a smaller dt.
+pub fn state_is_sound(
+    position: &[Vec3],
+    velocity: &[Vec3],
+    temperature: &[f64],
+    saved_position: &[Vec3],
+    max_displacement: f32,
+) -> bool {
+    let limit = max_displacement * max_displacement;
+    let motion_ok = position
+        .par_iter()
+        .zip(velocity.par_iter())
+        .zip(saved_position.par_iter())
+        .all(|((x, v), x0)| x.is_finite() && v.is_finite() && (*x - *x0).length_squared() <= limit);
+    motion_ok && temperature.par_iter().all(|t| t.is_finite())
+}

@@ -1,0 +1,107 @@
+//! SPH smoothing kernels in 3-D, parameterised by their support radius (the distance at which
+//! they vanish), which is 2 × particle_spacing throughout the solver.
+
+use glam::Vec3;
+
+use crate::scene::KernelKind;
+
+/// A kernel with its support radius and normalisation precomputed.
+#[derive(Debug, Clone, Copy)]
+pub struct Kernel {
+    kind: KernelKind,
+    support_radius: f32,
+    normalisation: f32,
+}
+
+impl Kernel {
+    /// A kernel of `kind` that vanishes at `support_radius` (m).
+    pub fn new(kind: KernelKind, support_radius: f32) -> Self {
+        let volume = support_radius.powi(3);
+        let normalisation = match kind {
+            // Wendland C2 in 3-D (Dehnen & Aly 2012, table 1): 21 / (2π H³).
+            KernelKind::Wendland => 21.0 / (2.0 * std::f32::consts::PI * volume),
+            // Cubic B-spline with support H = 2h (Monaghan 1992): 8 / (π H³).
+            KernelKind::Cubic => 8.0 / (std::f32::consts::PI * volume),
+        };
+        Self { kind, support_radius, normalisation }
+    }
+
+    /// Distance at which the kernel and its gradient vanish, m.
+    pub fn support_radius(&self) -> f32 {
+        self.support_radius
+    }
+
+    /// W(r), 1/m³.
+    #[inline]
+    pub fn value(&self, distance: f32) -> f32 {
+        let q = distance / self.support_radius;
+        if q >= 1.0 {
+            return 0.0;
+        }
+        let shape = match self.kind {
+            KernelKind::Wendland => {
+                let t = 1.0 - q;
+                t * t * t * t * (1.0 + 4.0 * q)
+            }
+            KernelKind::Cubic => {
+                if q <= 0.5 {
+                    6.0 * (q * q * q - q * q) + 1.0
+                } else {
+                    let t = 1.0 - q;
+                    2.0 * t * t * t
+                }
+            }
+        };
+        self.normalisation * shape
+    }
+
+    /// dW/dr, 1/m⁴ (≤ 0).
+    #[inline]
+    pub fn derivative(&self, distance: f32) -> f32 {
+        let q = distance / self.support_radius;
+        if q >= 1.0 {
+            return 0.0;
+        }
+        let shape = match self.kind {
+            KernelKind::Wendland => {
+                let t = 1.0 - q;
+                -20.0 * q * t * t * t
+            }
+            KernelKind::Cubic => {
+                if q <= 0.5 {
+                    18.0 * q * q - 12.0 * q
+                } else {
+                    let t = 1.0 - q;
+                    -6.0 * t * t
+                }
+            }
+        };
+        self.normalisation * shape / self.support_radius
+    }
+
+    /// ∇ᵢW(xᵢ − xⱼ) for `offset` = xᵢ − xⱼ at `distance` = |offset|; zero at zero distance.
+    #[inline]
+    pub fn gradient(&self, offset: Vec3, distance: f32) -> Vec3 {
+        if distance <= f32::EPSILON * self.support_radius {
+            return Vec3::ZERO;
+        }
+        offset * (self.derivative(distance) / distance)
+    }
+
+    /// The kernel sum Σⱼ W(xᵢ − xⱼ) over a full cubic lattice of `particle_spacing`, self
+    /// included: 1 / (the volume a lattice particle represents). Masses use it so that the
+    /// interior of a freshly sampled object is exactly at rest density.
+    pub fn lattice_sum(&self, particle_spacing: f32) -> f32 {
+        let reach = (self.support_radius / particle_spacing).ceil() as i32;
+        let mut sum = 0.0f64;
+        for i in -reach..=reach {
+            for j in -reach..=reach {
+                for k in -reach..=reach {
+                    let offset = Vec3::new(i as f32, j as f32, k as f32) * particle_spacing;
+                    sum += f64::from(self.value(offset.length()));
+                }
+            }
+        }
+        sum as f32
+    }
+}

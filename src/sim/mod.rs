@@ -1,0 +1,63 @@
+//! The solver: particles, kernels, neighbours and the stages of one step, in the order the data
+//! flows (DESIGN.md §3). [`Simulation::step`] reads as the algorithm; each stage is a function of
+//! its own module whose doc says what it reads, what it writes and which paper it follows.
+
+pub mod density;
+pub mod heat;
+pub mod implicit_viscosity;
+pub mod integrate;
+pub mod kernel;
+pub mod material;
+pub mod neighbours;
+pub mod particles;
+pub mod pressure;
+pub mod rheology;
+pub mod scratch;
+pub mod setup;
+pub mod stats;
+pub mod timestep;
+pub mod view;
+pub mod viscosity;
+
+mod simulation;
+
+pub use kernel::Kernel;
+pub use material::Material;
+pub use particles::{Boundary, Particles};
+pub use simulation::{Clock, HeatSettings, Settings, Simulation};
+pub use stats::{FrameStats, Stage, StageTimes};
+
+use std::path::PathBuf;
+
+/// Bytes per particle of state and scratch, for memory estimates.
+pub const BYTES_PER_PARTICLE: usize = Particles::state_bytes_per_particle(true) + scratch::Scratch::bytes_per_particle();
+
+/// Problems while setting up or running a simulation.
+#[derive(Debug, thiserror::Error)]
+pub enum SimError {
+    /// A mesh could not be used.
+    #[error(transparent)]
+    Mesh(#[from] crate::mesh::MeshError),
+    /// The spacing would need absurdly many particles.
+    #[error(
+        "[[object]] {object:?}: [scene] field `particle_spacing` would need about {estimate:.3e} particles \
+         (≈ {gib:.1} GiB), more than the limit of {limit:.0e}: is the spacing in metres?",
+        gib = bytes / 1073741824.0
+    )]
+    TooManyParticles { object: String, estimate: f64, limit: f64, bytes: f64 },
+    /// No lattice point fell inside an object.
+    #[error("[[object]] {object:?}: no particle fits inside it at [scene] particle_spacing = {particle_spacing} m (too small an object, or a mesh with no inside)")]
+    NothingInside { object: String, particle_spacing: f64 },
+    /// `temperature = { vertex = true }` on a mesh without per-vertex temperatures.
+    #[error("[[object]] {object:?} field `temperature.vertex`: {} has no per-vertex `temperature` values", mesh.display())]
+    NoVertexTemperatures { object: String, mesh: PathBuf },
+    /// A step kept producing non-finite values or breaking the CFL condition at ever smaller dt.
+    #[error("the simulation became unstable at t = {time:.6} s (step {step}) even with dt = {dt:.3e} s: {reason}")]
+    Unstable { time: f64, step: u64, dt: f64, reason: String },
+    /// The thread pool could not be built.
+    #[error("[solver] field `threads`: cannot start {threads} threads: {message}")]
+    Threads { threads: usize, message: String },
+    /// A method the scene asks for that this build does not provide.
+    #[error("[solver] field `{field}`: {message}")]
+    Unsupported { field: &'static str, message: String },
+}

@@ -1,0 +1,53 @@
+//! Weakly compressible pressure (Tait equation) and the pressure acceleration.
+
+use glam::Vec3;
+use rayon::prelude::*;
+
+use super::view::{BoundaryView, FluidView};
+
+/// Exponent of the Tait equation (Monaghan 1994; Becker & Teschner 2007).
+pub const TAIT_EXPONENT: i32 = 7;
+
+/// Tait stiffness B = ρ0 c² / γ for sound speed `sound_speed` (m/s), Pa.
+pub fn tait_stiffness(rest_density: f32, sound_speed: f32) -> f32 {
+    rest_density * sound_speed * sound_speed / TAIT_EXPONENT as f32
+}
+
+/// pᵢ = B ((ρᵢ/ρ0)^γ − 1) with B = ρ0 c²/γ, clamped at 0 so that the under-dense free surface
+/// does not pull particles together (Paiva et al. 2009 §3.1; Becker & Teschner 2007 eq. 6).
+///
+/// Reads `density` and the rest densities; writes `pressure` (Pa).
+pub fn tait_pressure(density: &[f32], rest_density: &[f32], sound_speed: f32, pressure: &mut Vec<f32>) {
+    pressure.resize(density.len(), 0.0);
+    pressure.par_iter_mut().enumerate().for_each(|(i, p)| {
+        let ratio = density[i] / rest_density[i];
+        *p = (tait_stiffness(rest_density[i], sound_speed) * (ratio.powi(TAIT_EXPONENT) - 1.0)).max(0.0);
+    });
+}
+
+/// Symmetric pressure acceleration of particle `i`:
+/// −Σⱼ mⱼ (pᵢ/ρᵢ² + pⱼ/ρⱼ²) ∇W − Σᵦ ρ0ᵢ Vᵦ (pᵢ/ρᵢ²) ∇W (Akinci et al. 2012, eq. 10), m/s².
+/// Pairwise antisymmetric, so it conserves linear and angular momentum.
+#[inline]
+pub fn pressure_acceleration(i: usize, fluid: FluidView<'_>, boundary: BoundaryView<'_>, density: &[f32], pressure: &[f32]) -> Vec3 {
+    let kernel = fluid.kernel;
+    let xi = fluid.position[i];
+    let pi = pressure[i] / (density[i] * density[i]);
+    let mut acceleration = Vec3::ZERO;
+    for &j in fluid.neighbours.of(i) {
+        let j = j as usize;
+        let pj = pressure[j] / (density[j] * density[j]);
+        if pi == 0.0 && pj == 0.0 {
+            continue;
+        }
+        let offset = xi - fluid.position[j];
+        acceleration -= fluid.mass[j] * (pi + pj) * kernel.gradient(offset, offset.length());
+    }
+    if pi != 0.0 {
+        for &b in boundary.neighbours.of(i) {
+            let offset = xi - boundary.position[b as usize];
+            acceleration -= fluid.rest_density[i] * boundary.volume[b as usize] * pi * kernel.gradient(offset, offset.length());
+        }
+    }
+    acceleration
+}

@@ -1,0 +1,53 @@
+//! Per-step working memory, kept apart from the particle state and reused between steps.
+
+use glam::Vec3;
+
+use super::neighbours::{NeighbourLists, SpatialGrid};
+
+
+/// Everything a step computes and throws away; resized, never reallocated, when the particle
+/// count is unchanged.
+#[derive(Debug, Default)]
+pub struct Scratch {
+    /// Grid over the particles.
+    pub grid: SpatialGrid,
+    /// Particle–particle neighbours.
+    pub neighbours: NeighbourLists,
+    /// Particle–boundary neighbours.
+    pub boundary_neighbours: NeighbourLists,
+    /// SPH density, kg/m³.
+    pub density: Vec<f32>,
+    /// Pressure, Pa.
+    pub pressure: Vec<f32>,
+    /// Strain rate γ̇ = sqrt(½ D:D), 1/s (non-Newtonian scenes only).
+    pub strain_rate: Vec<f32>,
+    /// Dynamic viscosity, Pa·s.
+    pub viscosity: Vec<f32>,
+    /// Acceleration from every explicit force, m/s².
+    pub acceleration: Vec<Vec3>,
+    /// dT/dt on the thermal clock, K/s (heat scenes only).
+    pub heat_rate: Vec<f64>,
+    /// Power exchanged with the surroundings per particle, W (heat scenes only).
+    pub external_power: Vec<f64>,
+    /// Velocity change per second from the implicit viscosity solve of the last step (its
+    /// warm start).
+    pub viscous_acceleration: Vec<Vec3>,
+    /// Velocity after the explicit forces, the implicit solve's right-hand side.
+    pub predicted_velocity: Vec<Vec3>,
+    /// CG vectors.
+    pub viscosity_solver: super::implicit_viscosity::ViscositySolverScratch,
+    /// State at the start of the step, to redo it with a smaller dt.
+    pub saved_position: Vec<Vec3>,
+    /// Velocities at the start of the step.
+    pub saved_velocity: Vec<Vec3>,
+    /// Temperatures at the start of the step.
+    pub saved_temperature: Vec<f64>,
+}
+
+impl Scratch {
+    /// Bytes per particle of the scratch arrays (for memory estimates), not counting the
+    /// neighbour lists (≈ 4 bytes per pair, about 40 pairs per particle).
+    pub const fn bytes_per_particle() -> usize {
+        3 * 4 + 12 + 8 + 8 + 2 * 12 + 8 + 16 + 45 * 4
+    }
+}

@@ -1,0 +1,301 @@
+//! From a scene to particles: objects sampled on a lattice at particle_spacing, colliders
+//! sampled as boundary particles, initial temperatures and velocities.
+
+use std::path::PathBuf;
+
+use glam::{Affine3A, EulerRot, Quat, Vec3};
+use rayon::prelude::*;
+
+use crate::mesh::{self, LatticeSample, Primitive, TriMesh, WindingNumber};
+use crate::scene::{AxisSpec, ColliderSpec, ObjectSpec, PrimitiveSpec, Scene, TemperatureSpec};
+
+use super::SimError;
+use super::kernel::Kernel;
+use super::neighbours::{NeighbourLists, SpatialGrid, find_neighbours};
+use super::particles::Boundary;
+
+/// Most particles a scene may ask for before anything is sampled (≈ 20 GB of state and
+/// scratch); beyond it the spacing is almost certainly a unit mistake.
+pub const MAX_PARTICLES: f64 = 6.0e7;
+
+/// The solid an object is sampled from, in its own coordinates.
+enum Solid {
+    Mesh { mesh: TriMesh, winding: Box<WindingNumber> },
+    Primitive(Primitive),
+}
+
+impl Solid {
+    fn inside(&self, local: Vec3) -> f64 {
+        match self {
+            Solid::Mesh { winding, .. } => winding.at(local),
+            Solid::Primitive(p) => {
+                if p.contains(local) {
+                    1.0
+                } else {
+                    0.0
+                }
+            }
+        }
+    }
+}
+
+/// One object after sampling.
+pub struct SampledObject {
+    /// Particle positions, m.
+    pub positions: Vec<Vec3>,
+    /// Initial temperatures (empty when the scene has no temperature field).
+    pub temperatures: Vec<f64>,
+    /// Lattice points whose inside test was undecidable (an open mesh), and points tested.
+    pub ambiguous: usize,
+    /// Lattice points tested.
+    pub tested: usize,
+    /// Boundary edges of the mesh (0 for closed meshes and primitives).
+    pub open_edges: usize,
+}
+
+pub(crate) fn primitive_of(spec: &PrimitiveSpec) -> Primitive {
+    let v = |a: [f64; 3]| Vec3::new(a[0] as f32, a[1] as f32, a[2] as f32);
+    match spec {
+        PrimitiveSpec::Box { min, max } => Primitive::Box { min: v(*min), max: v(*max) },
+        PrimitiveSpec::Sphere { center, radius } => Primitive::Sphere { center: v(*center), radius: *radius as f32 },
+        PrimitiveSpec::Cylinder { base, axis, radius, height } => Primitive::Cylinder {
+            base: v(*base),
+            axis: match axis {
+                AxisSpec::X => mesh::Axis::X,
+                AxisSpec::Y => mesh::Axis::Y,
+                AxisSpec::Z => mesh::Axis::Z,
+            },
+            radius: *radius as f32,
+            height: *height as f32,
+        },
+    }
+}
+
+fn vec3(a: [f64; 3]) -> Vec3 {
+    Vec3::new(a[0] as f32, a[1] as f32, a[2] as f32)
+}
+
+/// Bounds of `points` mapped by `transform`.
+fn transformed_bounds(points: impl Iterator<Item = Vec3>, transform: &Affine3A) -> (Vec3, Vec3) {
+    points.fold((Vec3::splat(f32::INFINITY), Vec3::splat(f32::NEG_INFINITY)), |(lo, hi), p| {
+        let q = transform.transform_point3(p);
+        (lo.min(q), hi.max(q))
+    })
+}
+
+fn box_corners((lo, hi): (Vec3, Vec3)) -> impl Iterator<Item = Vec3> {
+    (0..8).map(move |k| Vec3::new(if k & 1 == 0 { lo.x } else { hi.x }, if k & 2 == 0 { lo.y } else { hi.y }, if k & 4 == 0 { lo.z } else { hi.z }))
+}
+
+/// The object's local-to-world transform: rotate (X, then Y, then Z) about the origin; with
+/// `fit_size`, scale uniformly so the largest extent is fit_size and move the bottom centre of
+/// the bounds to the origin; then translate.
+fn object_transform(object: &ObjectSpec, local_bounds_points: &dyn Fn(&Affine3A) -> (Vec3, Vec3)) -> Affine3A {
+    let r = object.rotate_deg.map(|d| (d as f32).to_radians());
+    let rotation = Affine3A::from_quat(Quat::from_euler(EulerRot::ZYX, r[2], r[1], r[0]));
+    let fitted = match object.fit_size {
+        Some(size) => {
+            let (lo, hi) = local_bounds_points(&rotation);
+            let extent = (hi - lo).max_element().max(f32::MIN_POSITIVE);
+            let scale = size as f32 / extent;
+            let bottom_centre = Vec3::new(0.5 * (lo.x + hi.x), 0.5 * (lo.y + hi.y), lo.z);
+            Affine3A::from_scale(Vec3::splat(scale)) * Affine3A::from_translation(-bottom_centre) * rotation
+        }
+        None => rotation,
+    };
+    Affine3A::from_translation(vec3(object.translate)) * fitted
+}
+
+/// Loads the mesh of an object, or builds its primitive, and samples it.
+///
+/// `vertex_values` overrides the mesh's own per-vertex temperatures (arrays from a DCC).
+pub fn sample_object(
+    scene: &Scene,
+    object: &ObjectSpec,
+    ambient: f64,
+    with_temperature: bool,
+    preloaded: Option<TriMesh>,
+) -> Result<SampledObject, SimError> {
+    let spacing = scene.scene.particle_spacing as f32;
+    let solid = match (&object.primitive, &object.mesh, preloaded) {
+        (_, _, Some(mesh)) => {
+            let winding = Box::new(WindingNumber::new(&mesh));
+            Solid::Mesh { mesh, winding }
+        }
+        (Some(p), _, None) => Solid::Primitive(primitive_of(p)),
+        (None, Some(path), None) => {
+            let mesh = mesh::load(&scene.source.resolve(path))?;
+            let winding = Box::new(WindingNumber::new(&mesh));
+            Solid::Mesh { mesh, winding }
+        }
+        (None, None, None) => unreachable!("validated: an object has a mesh or a primitive"),
+    };
+    let bounds_under = |transform: &Affine3A| match &solid {
+        Solid::Mesh { mesh, .. } => transformed_bounds(mesh.vertices.iter().copied(), transform),
+        Solid::Primitive(p) => transformed_bounds(box_corners(p.bounds()), transform),
+    };
+    let transform = object_transform(object, &bounds_under);
+    let world_bounds = bounds_under(&transform);
+    let estimate = f64::from((world_bounds.1 - world_bounds.0).x) * f64::from((world_bounds.1 - world_bounds.0).y)
+        * f64::from((world_bounds.1 - world_bounds.0).z)
+        / f64::from(spacing).powi(3);
+    if estimate > MAX_PARTICLES {
+        return Err(SimError::TooManyParticles {
+            object: object.name.clone(),
+            estimate,
+            limit: MAX_PARTICLES,
+            bytes: estimate * super::BYTES_PER_PARTICLE as f64,
+        });
+    }
+    let inverse = transform.inverse();
+    let LatticeSample { positions, ambiguous, tested } =
+        mesh::sample_lattice(world_bounds, spacing, |p| solid.inside(inverse.transform_point3(p)));
+    if positions.is_empty() {
+        return Err(SimError::NothingInside { object: object.name.clone(), particle_spacing: scene.scene.particle_spacing });
+    }
+    let open_edges = match &solid {
+        Solid::Mesh { mesh, .. } => mesh.topology().boundary_edges,
+        Solid::Primitive(_) => 0,
+    };
+    let temperatures = if with_temperature {
+        initial_temperatures(object, &solid, &positions, &inverse, ambient)?
+    } else {
+        Vec::new()
+    };
+    Ok(SampledObject { positions, temperatures, ambiguous, tested, open_edges })
+}
+
+fn initial_temperatures(
+    object: &ObjectSpec,
+    solid: &Solid,
+    positions: &[Vec3],
+    inverse: &Affine3A,
+    ambient: f64,
+) -> Result<Vec<f64>, SimError> {
+    Ok(match &object.temperature {
+        None => vec![ambient; positions.len()],
+        Some(TemperatureSpec::Uniform(t)) => vec![*t; positions.len()],
+        Some(TemperatureSpec::Gradient { axis, from, to }) => {
+            let k = axis.index();
+            let (lo, hi) = positions.iter().fold((f32::INFINITY, f32::NEG_INFINITY), |(lo, hi), p| (lo.min(p[k]), hi.max(p[k])));
+            let span = f64::from((hi - lo).max(f32::MIN_POSITIVE));
+            positions.iter().map(|p| from + (to - from) * f64::from(p[k] - lo) / span).collect()
+        }
+        Some(TemperatureSpec::Vertex(_)) => {
+            let Solid::Mesh { mesh, winding } = solid else {
+                unreachable!("validated: vertex temperatures need a mesh")
+            };
+            let Some(values) = mesh.vertex_values.as_ref() else {
+                return Err(SimError::NoVertexTemperatures {
+                    object: object.name.clone(),
+                    mesh: mesh.source.clone().unwrap_or_else(|| PathBuf::from("<arrays>")),
+                });
+            };
+            positions
+                .par_iter()
+                .map(|p| f64::from(winding.interpolate_vertex_values(inverse.transform_point3(*p), values)))
+                .collect()
+        }
+    })
+}
+
+/// Where the fluid can reach: the objects' bounds grown by their largest extent on every side
+/// (a melt spreads to a few times its height) plus two support radii.
+pub fn reach_of(bounds: (Vec3, Vec3), support_radius: f32) -> (Vec3, Vec3) {
+    let margin = (bounds.1 - bounds.0).max_element() + 2.0 * support_radius;
+    (bounds.0 - Vec3::splat(margin), bounds.1 + Vec3::splat(margin))
+}
+
+/// Points of a rectangle grid at `spacing` spanning `[a, b]` on the two axes other than `normal`,
+/// at coordinate `level` along `normal`.
+fn plane_grid(lo: Vec3, hi: Vec3, normal: usize, level: f32, spacing: f32, out: &mut Vec<Vec3>) {
+    let (u, v) = ((normal + 1) % 3, (normal + 2) % 3);
+    let count = |a: f32, b: f32| ((b - a) / spacing).floor().max(0.0) as usize + 1;
+    let (nu, nv) = (count(lo[u], hi[u]), count(lo[v], hi[v]));
+    for iu in 0..nu {
+        for iv in 0..nv {
+            let mut p = Vec3::ZERO;
+            p[normal] = level;
+            p[u] = lo[u] + iu as f32 * spacing;
+            p[v] = lo[v] + iv as f32 * spacing;
+            out.push(p);
+        }
+    }
+}
+
+/// A collider's geometry for containing particles that got through its boundary layer.
+#[derive(Debug, Clone, Copy)]
+pub enum Containment {
+    /// Keep z ≥ height.
+    Ground { height: f32 },
+    /// Keep particles inside the box.
+    Inside { min: Vec3, max: Vec3 },
+    /// Nothing to enforce beyond the boundary particles.
+    None,
+}
+
+/// Samples every collider as boundary particles at `spacing` and computes their Akinci volumes.
+///
+/// Ground planes span `reach` (see [`reach_of`]); box walls and ground planes sit half a spacing
+/// beyond the surface so that a lattice resting on it is at its natural distance.
+pub fn sample_colliders(
+    scene: &Scene,
+    colliders: &[ColliderSpec],
+    reach: (Vec3, Vec3),
+    kernel: &Kernel,
+) -> Result<(Boundary, Vec<Containment>), SimError> {
+    let spacing = scene.scene.particle_spacing as f32;
+    let mut boundary = Boundary::default();
+    let mut containment = Vec::new();
+    for (index, collider) in colliders.iter().enumerate() {
+        let mut points = Vec::new();
+        if let Some(ground) = &collider.ground {
+            let level = ground.height as f32 - 0.5 * spacing;
+            plane_grid(reach.0, reach.1, 2, level, spacing, &mut points);
+            containment.push(Containment::Ground { height: ground.height as f32 });
+        } else if let Some(walls) = &collider.box_walls {
+            let (lo, hi) = (vec3(walls.min), vec3(walls.max));
+            let offset = if walls.inside { 0.5 * spacing } else { -0.5 * spacing };
+            let (outer_lo, outer_hi) = (lo - Vec3::splat(offset), hi + Vec3::splat(offset));
+            for axis in 0..3 {
+                plane_grid(outer_lo, outer_hi, axis, outer_lo[axis], spacing, &mut points);
+                plane_grid(outer_lo, outer_hi, axis, outer_hi[axis], spacing, &mut points);
+            }
+            dedup_points(&mut points, 0.25 * spacing);
+            containment.push(if walls.inside { Containment::Inside { min: lo, max: hi } } else { Containment::None });
+        } else if let Some(path) = &collider.mesh {
+            let mesh = mesh::load(&scene.source.resolve(path))?;
+            points = mesh.sample_surface(spacing);
+            containment.push(Containment::None);
+        }
+        boundary.collider.extend(std::iter::repeat_n(index as u16, points.len()));
+        boundary.position.extend(points);
+    }
+    boundary.volume = boundary_volumes(&boundary.position, kernel);
+    Ok((boundary, containment))
+}
+
+fn dedup_points(points: &mut Vec<Vec3>, tolerance: f32) {
+    let key = |p: &Vec3| {
+        let q = (*p / tolerance).round();
+        (q.x as i64, q.y as i64, q.z as i64)
+    };
+    let mut seen = std::collections::HashSet::new();
+    points.retain(|p| seen.insert(key(p)));
+}
+
+/// Vᵦ = 1 / Σᵦ′ W(xᵦ − xᵦ′), self included (Akinci et al. 2012, eq. 4).
+pub fn boundary_volumes(position: &[Vec3], kernel: &Kernel) -> Vec<f32> {
+    let mut grid = SpatialGrid::default();
+    grid.build(position, kernel.support_radius());
+    let mut lists = NeighbourLists::default();
+    find_neighbours(position, position, &grid, kernel.support_radius(), true, &mut lists);
+    let self_weight = kernel.value(0.0);
+    (0..position.len())
+        .into_par_iter()
+        .map(|b| {
+            let sum: f32 = lists.of(b).iter().map(|&c| kernel.value((position[b] - position[c as usize]).length())).sum();
+            1.0 / (self_weight + sum)
+        })
+        .collect()
+}

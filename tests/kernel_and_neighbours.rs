@@ -1,0 +1,88 @@
+//! The kernel's normalisation and gradient, and the neighbour grid against brute force.
+
+use glam::Vec3;
+use viscomelt::scene::KernelKind;
+use viscomelt::sim::Kernel;
+use viscomelt::sim::neighbours::{NeighbourLists, SpatialGrid, find_neighbours};
+
+/// ∫ W dV = 1: midpoint quadrature on a lattice of support/40 has error far below 1e-4.
+#[test]
+fn kernels_integrate_to_one() {
+    for kind in [KernelKind::Wendland, KernelKind::Cubic] {
+        let support = 0.01f32;
+        let kernel = Kernel::new(kind, support);
+        let cell = support / 40.0;
+        let mut sum = 0.0f64;
+        for i in -40..40 {
+            for j in -40..40 {
+                for k in -40..40 {
+                    let p = (Vec3::new(i as f32, j as f32, k as f32) + 0.5) * cell;
+                    sum += f64::from(kernel.value(p.length()));
+                }
+            }
+        }
+        let integral = sum * f64::from(cell).powi(3);
+        assert!((integral - 1.0).abs() < 1e-4, "{kind:?}: ∫W = {integral}");
+    }
+}
+
+/// dW/dr against a central difference (relative 1e-3 of the largest slope), and ∇W along the
+/// offset; W and ∇W vanish at the support radius.
+#[test]
+fn kernel_gradient_matches_finite_differences() {
+    for kind in [KernelKind::Wendland, KernelKind::Cubic] {
+        let kernel = Kernel::new(kind, 1.0);
+        let largest = (1..100).map(|i| kernel.derivative(i as f32 / 100.0).abs()).fold(0.0, f32::max);
+        for i in 1..100 {
+            let r = i as f32 / 100.0;
+            let step = 1e-3;
+            let numeric = (kernel.value(r + step) - kernel.value(r - step)) / (2.0 * step);
+            assert!((numeric - kernel.derivative(r)).abs() < 1e-3 * largest, "{kind:?} at r={r}");
+        }
+        let offset = Vec3::new(0.3, -0.2, 0.1);
+        let gradient = kernel.gradient(offset, offset.length());
+        assert!(gradient.normalize().dot(offset.normalize()) < -0.999_999);
+        assert_eq!(kernel.value(1.0), 0.0);
+        assert_eq!(kernel.derivative(1.0), 0.0);
+    }
+}
+
+/// Σ W over a lattice of spacing = support/2 is 1/spacing³ within 1 % for the Wendland kernel.
+#[test]
+fn lattice_sum_is_near_the_inverse_cell_volume() {
+    let spacing = 0.005f32;
+    let kernel = Kernel::new(KernelKind::Wendland, 2.0 * spacing);
+    let sum = kernel.lattice_sum(spacing) * spacing.powi(3);
+    assert!((sum - 1.0).abs() < 0.01, "Σ W dx³ = {sum}");
+}
+
+/// The grid finds exactly the pairs a brute-force search finds (random points, several cell
+/// occupancies, points far apart included).
+#[test]
+fn neighbour_grid_matches_brute_force() {
+    let mut seed = 12345u64;
+    let mut random = || {
+        seed = seed.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+        (seed >> 40) as f32 / (1u64 << 24) as f32
+    };
+    let mut points: Vec<Vec3> = (0..3000).map(|_| Vec3::new(random(), random(), random()) * 0.1).collect();
+    points.push(Vec3::new(-50.0, 20.0, 3.0));
+    points.push(Vec3::new(-50.0, 20.0, 3.001));
+    let radius = 0.011f32;
+    let mut grid = SpatialGrid::default();
+    grid.build(&points, radius);
+    let mut lists = NeighbourLists::default();
+    find_neighbours(&points, &points, &grid, radius, true, &mut lists);
+    let mut pairs = 0;
+    for (i, p) in points.iter().enumerate() {
+        let mut expected: Vec<u32> = (0..points.len() as u32)
+            .filter(|&j| j as usize != i && (points[j as usize] - *p).length_squared() < radius * radius)
+            .collect();
+        let mut found = lists.of(i).to_vec();
+        expected.sort_unstable();
+        found.sort_unstable();
+        assert_eq!(found, expected, "particle {i}");
+        pairs += found.len();
+    }
+    assert!(pairs > 3000, "the test must exercise real neighbourhoods ({pairs} pairs)");
+}

@@ -1,0 +1,78 @@
+"""Fixtures for the pytest suite: the real `viscomelt` CLI, built on demand, and caches it writes.
+
+The binary is `target/release/viscomelt`, (re)built with `cargo build --release` once per session, so the
+tests always run what the source says. Set VISCOMELT_BIN to an existing binary to use that one instead (it
+must exist: a missing binary is a failure, never a skip).
+"""
+
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+import tomllib
+from pathlib import Path
+
+import pytest
+
+REPO = Path(__file__).resolve().parents[2]
+DATA = REPO / "tests" / "data"
+
+
+def _tail(text: str, lines: int = 60) -> str:
+    return "\n".join(text.splitlines()[-lines:])
+
+
+@pytest.fixture(scope="session")
+def viscomelt_bin() -> Path:
+    override = os.environ.get("VISCOMELT_BIN")
+    if override:
+        binary = Path(override)
+        if not binary.is_file():
+            pytest.fail(f"VISCOMELT_BIN={override} does not exist")
+        return binary
+    build = subprocess.run(
+        ["cargo", "build", "--release", "--bin", "viscomelt"],
+        cwd=REPO,
+        capture_output=True,
+        text=True,
+    )
+    if build.returncode != 0:
+        pytest.fail(f"cargo build --release failed ({build.returncode}):\n{_tail(build.stderr)}")
+    binary = REPO / "target" / "release" / ("viscomelt.exe" if sys.platform == "win32" else "viscomelt")
+    if not binary.is_file():
+        pytest.fail(f"cargo build --release succeeded but {binary} does not exist")
+    return binary
+
+
+def run_cli(binary: Path, *args: str | Path, timeout: float = 600) -> subprocess.CompletedProcess:
+    """Runs the CLI to completion; fails the test with its output on a non-zero exit."""
+    cmd = [str(binary), *map(str, args)]
+    proc = subprocess.run(cmd, capture_output=True, text=True, timeout=timeout)
+    if proc.returncode != 0:
+        pytest.fail(
+            f"{' '.join(cmd)} exited {proc.returncode}\nstdout:\n{_tail(proc.stdout)}\n"
+            f"stderr:\n{_tail(proc.stderr)}"
+        )
+    return proc
+
+
+@pytest.fixture(scope="session")
+def block_scene() -> dict:
+    """tests/data/usd_block.toml, parsed, with its path under the `path` key."""
+    path = DATA / "usd_block.toml"
+    with open(path, "rb") as f:
+        scene = tomllib.load(f)
+    scene["path"] = path
+    return scene
+
+
+@pytest.fixture(scope="session")
+def block_cache(viscomelt_bin: Path, block_scene: dict, tmp_path_factory) -> Path:
+    """Runs `viscomelt run tests/data/usd_block.toml --out <tmp> --quiet` once; returns the stage path."""
+    out = tmp_path_factory.mktemp("usd_block")
+    run_cli(viscomelt_bin, "run", block_scene["path"], "--out", out, "--quiet")
+    stage = out / block_scene["output"]["usd"]
+    if not stage.is_file():
+        pytest.fail(f"the run wrote no {stage}; files: {sorted(p.name for p in out.iterdir())}")
+    return stage
