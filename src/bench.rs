@@ -146,7 +146,9 @@ pub fn run_benchmarks(steps: u32, only: Option<&str>) -> Result<BenchReport, Err
     let mut results = Vec::new();
     let wanted = |name: &str| only.is_none_or(|o| name.contains(o));
     if wanted("bunny") {
-        let (scene, bunny) = demo_scene()?;
+        // The demo bunny at the papers' resolution (about 9,700 particles).
+        let (mut scene, bunny) = demo_scene()?;
+        scene.scene.particle_spacing = 0.0041;
         let mut simulation = Simulation::with_meshes(&scene, vec![(0, bunny)])?;
         results.push(measure("bunny", &mut simulation, steps)?);
     }

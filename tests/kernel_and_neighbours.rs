@@ -47,13 +47,17 @@ fn kernel_gradient_matches_finite_differences() {
     }
 }
 
-/// Σ W over a lattice of spacing = support/2 is 1/spacing³ within 1 % for the Wendland kernel.
+/// Σ W dx³ over a lattice converges to ∫ W dV = 1 as the support covers more lattice points:
+/// within 5 % at support = 2 spacings (the Wendland kernel's known self-contribution bias with
+/// few neighbours, Dehnen & Aly 2012, which the solver removes by calibrating particle masses on
+/// the lattice) and within 0.1 % at 6 spacings.
 #[test]
-fn lattice_sum_is_near_the_inverse_cell_volume() {
+fn lattice_sum_converges_to_the_inverse_cell_volume() {
     let spacing = 0.005f32;
-    let kernel = Kernel::new(KernelKind::Wendland, 2.0 * spacing);
-    let sum = kernel.lattice_sum(spacing) * spacing.powi(3);
-    assert!((sum - 1.0).abs() < 0.01, "Σ W dx³ = {sum}");
+    let coarse = Kernel::new(KernelKind::Wendland, 2.0 * spacing).lattice_sum(spacing) * spacing.powi(3);
+    let fine = Kernel::new(KernelKind::Wendland, 6.0 * spacing).lattice_sum(spacing) * spacing.powi(3);
+    assert!((coarse - 1.0).abs() < 0.05, "Σ W dx³ = {coarse} at 2 spacings");
+    assert!((fine - 1.0).abs() < 1e-3, "Σ W dx³ = {fine} at 6 spacings");
 }
 
 /// The grid finds exactly the pairs a brute-force search finds (random points, several cell

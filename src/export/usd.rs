@@ -54,7 +54,7 @@
 //! double rounding gives back the wrong neighbour for exactly one f32 magnitude's shortest text
 //! (±7.038531e-26), which `write_f32` detects and writes with more digits. The unit test
 //! `f32_text_round_trips_through_f64` checks the round trip on sampled values; the `#[ignore]`d test next
-//! to it sweeps all 2³² patterns (about 5 minutes on 2 cores in release).
+//! to it sweeps all 2³² patterns (about 9 minutes on 2 cores in release).
 //! Non-finite values are never written: [`UsdCacheWriter::write_frame`] returns [`UsdError::NonFinite`]
 //! and writes nothing for that frame.
 //!

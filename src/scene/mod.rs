@@ -153,7 +153,7 @@ impl Default for SolverSettings {
             threads: 0,
             sound_speed: None,
             motion: true,
-            viscosity_tolerance: 1.0e-4,
+            viscosity_tolerance: 1.0e-3,
             viscosity_max_iterations: 200,
         }
     }
@@ -221,7 +221,7 @@ pub enum KernelKind {
 }
 
 /// `[[material]]`: every property is optional and falls back to the preset, then to the
-/// defaults of [`presets::DEFAULT`].
+/// defaults of [`presets::DEFAULT`] (paraffin wax).
 #[derive(Debug, Clone, Default, Serialize, Deserialize, PartialEq)]
 #[serde(deny_unknown_fields)]
 pub struct MaterialSpec {

@@ -1,9 +1,12 @@
 //! Material presets with cited property values.
 //!
-//! Thermal properties are handbook values; the rheology (yield stress τ0, consistency K, power
-//! index n) is that of the molten material, and the jump numbers carry the solid–liquid change as
-//! in Paiva et al. 2009 (§3: one parameter J from runny to rigid). Where a property spans a range
-//! in the literature the preset takes a representative value and says so.
+//! Thermal properties are handbook values. In the GNF model with n = 1 the plateau viscosity is
+//! η0 = (J + 1) K and the material yields only above τ0, so the one jump number J carries the
+//! melt (Paiva et al. 2009 §3): the yield stress τ0 is the *cold* material's strength, which keeps a
+//! cold body standing under its own weight (ρ g H ≈ 1.3 kPa for a 15 cm object), K is the melt's
+//! viscosity, and a hot material (small J) is Newtonian with η ≈ (J + 1) K up to strain rates of
+//! τ0/η0. The molten material's own small yield stress is therefore not represented. Where a
+//! property spans a range in the literature the preset takes a representative value and says so.
 
 use serde::{Deserialize, Serialize};
 
@@ -46,25 +49,12 @@ pub struct MaterialProperties {
     pub latent_heat: f64,
 }
 
-/// Defaults for a material without a preset: the values of DESIGN.md §4 (a wax-like material,
-/// no latent heat).
-pub const DEFAULT: MaterialProperties = MaterialProperties {
-    density: 900.0,
-    yield_stress: 100.0,
-    consistency: 0.5,
-    power_index: 1.0,
-    jump_solid: 1.0e6,
-    jump_liquid: 10.0,
-    solid_temperature: 45.0,
-    liquid_temperature: 60.0,
-    conductivity: 0.25,
-    specific_heat: 2900.0,
-    latent_heat: 0.0,
-};
+/// Defaults for a material without a preset: paraffin wax ([`Preset::ParaffinWax`]).
+pub const DEFAULT: MaterialProperties = Preset::ParaffinWax.properties();
 
 impl Preset {
     /// The preset's property values.
-    pub fn properties(self) -> MaterialProperties {
+    pub const fn properties(self) -> MaterialProperties {
         match self {
             // Paraffin wax. Density 880–930 kg/m³ (solid), conductivity ≈ 0.24–0.25 W/(m·K),
             // specific heat 2.1–2.9 kJ/(kg·K), latent heat ≈ 200–220 kJ/kg, melting range
@@ -72,13 +62,14 @@ impl Preset {
             // Sharma et al., "Review on thermal energy storage with phase change materials",
             // Renew. Sust. Energy Rev. 13 (2009). The fully molten liquid is thin (a few mPa·s
             // at 80–100 °C); K = 0.5 Pa·s is the softened wax of a melting candle, which is what
-            // shows at millimetre resolution, and τ0 = 100 Pa keeps the cold wax standing.
+            // shows at millimetre resolution. Solid paraffin yields at stresses of the order of
+            // 1 MPa; J_solid = 1e7 makes its creep below that (η0 = 5e6 Pa·s) invisible.
             Preset::ParaffinWax => MaterialProperties {
                 density: 900.0,
-                yield_stress: 100.0,
+                yield_stress: 1.0e6,
                 consistency: 0.5,
                 power_index: 1.0,
-                jump_solid: 1.0e6,
+                jump_solid: 1.0e7,
                 jump_liquid: 10.0,
                 solid_temperature: 45.0,
                 liquid_temperature: 60.0,
@@ -91,10 +82,11 @@ impl Preset {
             // Chocolate Manufacture and Use", 4th ed., 2009), mildly shear-thinning. Cocoa
             // butter form V melts at ≈ 34 °C, softening from ≈ 27 °C. Density ≈ 1270 kg/m³,
             // conductivity ≈ 0.17–0.2 W/(m·K), specific heat ≈ 1.6–2.0 kJ/(kg·K), latent heat
-            // ≈ 45 kJ/kg (of the ≈ 30 % cocoa butter).
+            // ≈ 45 kJ/kg (of the ≈ 30 % cocoa butter). The cold strength τ0 = 0.5 MPa is of the
+            // order of tempered chocolate's fracture stress.
             Preset::Chocolate => MaterialProperties {
                 density: 1270.0,
-                yield_stress: 10.0,
+                yield_stress: 5.0e5,
                 consistency: 3.0,
                 power_index: 0.9,
                 jump_solid: 1.0e6,
@@ -110,10 +102,11 @@ impl Preset {
             // 10²–10³ Pa (Shaw et al. 1968 on Makaopuhi lava lake; Pinkerton & Sparks 1978 on
             // Etna, ≈ 370 Pa). Density ≈ 2600–2800 kg/m³ (dense melt), conductivity
             // ≈ 1–2 W/(m·K), specific heat ≈ 1.2 kJ/(kg·K), latent heat ≈ 400 kJ/kg
-            // (Kilburn, in "Encyclopedia of Volcanoes", 2000).
+            // (Kilburn, in "Encyclopedia of Volcanoes", 2000). A cooled crust is far stronger than
+            // the flowing lava's yield stress: τ0 = 1 MPa stands for it.
             Preset::BasalticLava => MaterialProperties {
                 density: 2700.0,
-                yield_stress: 400.0,
+                yield_stress: 1.0e6,
                 consistency: 300.0,
                 power_index: 1.0,
                 jump_solid: 1.0e6,

@@ -23,6 +23,10 @@ pub struct ViscositySolverScratch {
     preconditioned: Vec<Vec3>,
     product: Vec<Vec3>,
     block_inverse: Vec<Mat3>,
+    /// wᵢⱼ of every fluid pair, aligned with the neighbour lists: (A v)ᵢ = Σⱼ wᵢⱼ ((vᵢ − vⱼ)·xᵢⱼ) xᵢⱼ.
+    pair_weight: Vec<f32>,
+    /// wᵢᵦ of every fluid–boundary pair, aligned with the boundary neighbour lists.
+    boundary_weight: Vec<f32>,
 }
 
 /// The outcome of one solve.
@@ -34,44 +38,90 @@ pub struct SolveReport {
     pub relative_residual: f64,
 }
 
-/// The 3 × 3 diagonal block of (I − dt A) for particle `i`: I + dt Σⱼ |kᵢⱼ gᵢⱼ| xᵢⱼ xᵢⱼᵀ.
-fn diagonal_block(i: usize, fluid: FluidView<'_>, boundary: BoundaryView<'_>, terms: ViscousTerms<'_>, dt: f32) -> Mat3 {
+/// The pair weights of the Weiler operator, fixed for the solve (η lagged, positions at the
+/// start of the step): wᵢⱼ = 10/ρᵢ · mⱼ/ρⱼ · η̄ᵢⱼ/(r² + ε) · W′(r)/r (≤ 0), and for colliders
+/// the same with Vᵦ and friction × ηᵢ. Computing them once makes each CG iteration a sum of
+/// multiply-adds.
+fn pair_weights(fluid: FluidView<'_>, boundary: BoundaryView<'_>, terms: ViscousTerms<'_>, pair: &mut Vec<f32>, wall: &mut Vec<f32>) {
     let kernel = fluid.kernel;
     let regularisation = PAIR_REGULARISATION * terms.smoothing_length_squared;
-    let xi = fluid.position[i];
-    let eta_i = terms.viscosity[i];
-    let scale = LAPLACIAN_FACTOR / terms.density[i];
-    let mut block = Mat3::IDENTITY;
-    let mut add = |offset: Vec3, coefficient: f32| {
+    pair.resize(fluid.neighbours.indices.len(), 0.0);
+    wall.resize(boundary.neighbours.indices.len(), 0.0);
+    let offsets = &fluid.neighbours.offsets;
+    let wall_offsets = &boundary.neighbours.offsets;
+    let weight = |offset: Vec3| {
         let distance_squared = offset.length_squared();
         let distance = distance_squared.sqrt();
-        if distance <= 0.0 {
-            return;
+        if distance <= 0.0 { 0.0 } else { kernel.derivative(distance) / distance / (distance_squared + regularisation) }
+    };
+    split_rows(pair, offsets).into_par_iter().for_each(|(i, row)| {
+        let xi = fluid.position[i];
+        let scale = LAPLACIAN_FACTOR / terms.density[i];
+        for (w, &j) in row.iter_mut().zip(fluid.neighbours.of(i)) {
+            let j = j as usize;
+            let eta = viscosity::pair_mean(terms.viscosity[i], terms.viscosity[j]);
+            *w = scale * fluid.mass[j] / terms.density[j] * eta * weight(xi - fluid.position[j]);
         }
-        let slope = -kernel.derivative(distance) / distance;
-        let w = dt * coefficient * slope / (distance_squared + regularisation);
+    });
+    split_rows(wall, wall_offsets).into_par_iter().for_each(|(i, row)| {
+        let xi = fluid.position[i];
+        let scale = LAPLACIAN_FACTOR / terms.density[i] * terms.viscosity[i];
+        for (w, &b) in row.iter_mut().zip(boundary.neighbours.of(i)) {
+            let b = b as usize;
+            let friction = terms.friction[boundary.collider[b] as usize];
+            *w = if friction > 0.0 { scale * boundary.volume[b] * friction * weight(xi - boundary.position[b]) } else { 0.0 };
+        }
+    });
+}
+
+/// Splits `values` (one entry per pair) into the rows given by CSR `offsets`.
+fn split_rows<'a>(mut values: &'a mut [f32], offsets: &[u32]) -> Vec<(usize, &'a mut [f32])> {
+    let mut rows = Vec::with_capacity(offsets.len().saturating_sub(1));
+    for (i, w) in offsets.windows(2).enumerate() {
+        let (row, rest) = values.split_at_mut((w[1] - w[0]) as usize);
+        rows.push((i, row));
+        values = rest;
+    }
+    rows
+}
+
+/// The 3 × 3 diagonal block of (I − dt A) for particle `i`: I − dt Σⱼ wᵢⱼ xᵢⱼ xᵢⱼᵀ.
+fn diagonal_block(i: usize, fluid: FluidView<'_>, boundary: BoundaryView<'_>, weights: (&[f32], &[f32]), dt: f32) -> Mat3 {
+    let xi = fluid.position[i];
+    let mut block = Mat3::IDENTITY;
+    let mut add = |offset: Vec3, w: f32| {
+        let w = -dt * w;
         block += Mat3::from_cols(offset * (w * offset.x), offset * (w * offset.y), offset * (w * offset.z));
     };
-    for &j in fluid.neighbours.of(i) {
-        let j = j as usize;
-        let eta = viscosity::pair_mean(eta_i, terms.viscosity[j]);
-        add(xi - fluid.position[j], scale * fluid.mass[j] / terms.density[j] * eta);
+    let start = fluid.neighbours.offsets[i] as usize;
+    for (k, &j) in fluid.neighbours.of(i).iter().enumerate() {
+        add(xi - fluid.position[j as usize], weights.0[start + k]);
     }
-    for &b in boundary.neighbours.of(i) {
-        let b = b as usize;
-        let friction = terms.friction[boundary.collider[b] as usize];
-        if friction > 0.0 {
-            add(xi - boundary.position[b], scale * boundary.volume[b] * friction * eta_i);
-        }
+    let start = boundary.neighbours.offsets[i] as usize;
+    for (k, &b) in boundary.neighbours.of(i).iter().enumerate() {
+        add(xi - boundary.position[b as usize], weights.1[start + k]);
     }
     block
 }
 
 /// (v − dt A v)ᵢ for every particle, into `out`.
-fn apply(fluid: FluidView<'_>, boundary: BoundaryView<'_>, terms: ViscousTerms<'_>, dt: f32, v: &[Vec3], out: &mut [Vec3]) {
+fn apply(fluid: FluidView<'_>, boundary: BoundaryView<'_>, weights: (&[f32], &[f32]), dt: f32, v: &[Vec3], out: &mut [Vec3]) {
     out.par_iter_mut().enumerate().for_each(|(i, o)| {
-        let (a, _) = viscosity::viscous_acceleration(i, fluid, boundary, terms, v);
-        *o = v[i] - dt * a;
+        let xi = fluid.position[i];
+        let vi = v[i];
+        let mut acceleration = Vec3::ZERO;
+        let start = fluid.neighbours.offsets[i] as usize;
+        for (k, &j) in fluid.neighbours.of(i).iter().enumerate() {
+            let j = j as usize;
+            let offset = xi - fluid.position[j];
+            acceleration += (weights.0[start + k] * (vi - v[j]).dot(offset)) * offset;
+        }
+        let start = boundary.neighbours.offsets[i] as usize;
+        for (k, &b) in boundary.neighbours.of(i).iter().enumerate() {
+            let offset = xi - boundary.position[b as usize];
+            acceleration += (weights.1[start + k] * vi.dot(offset)) * offset;
+        }
+        *o = vi - dt * acceleration;
     });
 }
 
@@ -107,19 +157,21 @@ pub fn solve(
 ) -> SolveReport {
     let SolveControl { dt, tolerance, max_iterations } = control;
     let n = rhs.len();
-    let ViscositySolverScratch { residual, direction, preconditioned, product, block_inverse } = scratch;
+    let ViscositySolverScratch { residual, direction, preconditioned, product, block_inverse, pair_weight, boundary_weight } = scratch;
     for v in [&mut *residual, &mut *direction, &mut *preconditioned, &mut *product] {
         v.resize(n, Vec3::ZERO);
     }
+    pair_weights(fluid, boundary, terms, pair_weight, boundary_weight);
+    let weights = (pair_weight.as_slice(), boundary_weight.as_slice());
     block_inverse.resize(n, Mat3::IDENTITY);
-    block_inverse.par_iter_mut().enumerate().for_each(|(i, m)| *m = diagonal_block(i, fluid, boundary, terms, dt).inverse());
+    block_inverse.par_iter_mut().enumerate().for_each(|(i, m)| *m = diagonal_block(i, fluid, boundary, weights, dt).inverse());
     let mass = fluid.mass;
     let rhs_norm = dot(mass, rhs, rhs).sqrt();
     if rhs_norm == 0.0 {
         velocity.fill(Vec3::ZERO);
         return SolveReport::default();
     }
-    apply(fluid, boundary, terms, dt, velocity, product);
+    apply(fluid, boundary, weights, dt, velocity, product);
     residual.par_iter_mut().enumerate().for_each(|(i, r)| *r = rhs[i] - product[i]);
     preconditioned.par_iter_mut().enumerate().for_each(|(i, z)| *z = block_inverse[i] * residual[i]);
     direction.copy_from_slice(preconditioned);
@@ -127,7 +179,7 @@ pub fn solve(
     let mut residual_norm = dot(mass, residual, residual).sqrt();
     let mut iterations = 0;
     while residual_norm > tolerance * rhs_norm && iterations < max_iterations {
-        apply(fluid, boundary, terms, dt, direction, product);
+        apply(fluid, boundary, weights, dt, direction, product);
         let curvature = dot(mass, direction, product);
         if curvature <= 0.0 {
             break;

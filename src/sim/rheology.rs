@@ -139,7 +139,7 @@ mod tests {
 
     #[test]
     fn jump_interpolation() {
-        let m = crate::scene::presets::DEFAULT;
+        let m = crate::scene::presets::MaterialProperties { jump_solid: 1e6, ..crate::scene::presets::DEFAULT };
         assert_eq!(jump_number(&m, JumpInterpolation::Linear, 0.0), 1e6);
         assert_eq!(jump_number(&m, JumpInterpolation::Linear, 100.0), 10.0);
         let mid = jump_number(&m, JumpInterpolation::Linear, 52.5);

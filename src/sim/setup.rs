@@ -271,7 +271,7 @@ pub fn sample_colliders(
         boundary.collider.extend(std::iter::repeat_n(index as u16, points.len()));
         boundary.position.extend(points);
     }
-    boundary.volume = boundary_volumes(&boundary.position, kernel);
+    boundary.volume = boundary_volumes(&boundary.position, kernel, spacing);
     Ok((boundary, containment))
 }
 
@@ -284,8 +284,20 @@ fn dedup_points(points: &mut Vec<Vec3>, tolerance: f32) {
     points.retain(|p| seen.insert(key(p)));
 }
 
-/// Vᵦ = 1 / Σᵦ′ W(xᵦ − xᵦ′), self included (Akinci et al. 2012, eq. 4).
-pub fn boundary_volumes(position: &[Vec3], kernel: &Kernel) -> Vec<f32> {
+/// Vᵦ = c / Σᵦ′ W(xᵦ − xᵦ′), self included (Akinci et al. 2012, eq. 4), with c chosen so that a
+/// flat layer sampled at `particle_spacing` gets exactly the volume of a lattice particle: one
+/// such layer then stands in for exactly the fluid layer missing below a resting lattice, whose
+/// bottom particles sit at rest density (Akinci's c = 1 over-counts a single layer by ≈ 30 %
+/// with the Wendland kernel at 2 spacings).
+pub fn boundary_volumes(position: &[Vec3], kernel: &Kernel, particle_spacing: f32) -> Vec<f32> {
+    let reach = (kernel.support_radius() / particle_spacing).ceil() as i32;
+    let mut planar_sum = 0.0f32;
+    for i in -reach..=reach {
+        for j in -reach..=reach {
+            planar_sum += kernel.value(particle_spacing * ((i * i + j * j) as f32).sqrt());
+        }
+    }
+    let calibration = planar_sum / kernel.lattice_sum(particle_spacing);
     let mut grid = SpatialGrid::default();
     grid.build(position, kernel.support_radius());
     let mut lists = NeighbourLists::default();
@@ -295,7 +307,7 @@ pub fn boundary_volumes(position: &[Vec3], kernel: &Kernel) -> Vec<f32> {
         .into_par_iter()
         .map(|b| {
             let sum: f32 = lists.of(b).iter().map(|&c| kernel.value((position[b] - position[c as usize]).length())).sum();
-            1.0 / (self_weight + sum)
+            calibration / (self_weight + sum)
         })
         .collect()
 }

@@ -365,6 +365,11 @@ impl Simulation {
         &self.scratch.density
     }
 
+    /// Per-particle pressure of the last step, Pa (empty without motion).
+    pub fn pressure(&self) -> &[f32] {
+        &self.scratch.pressure
+    }
+
     /// Per-particle dynamic viscosity of the last step, Pa·s.
     pub fn viscosity(&self) -> &[f32] {
         &self.scratch.viscosity

@@ -1,0 +1,157 @@
+//! V10 of REFERENCES.md (a column at rest), a frozen block on the ground, and a molten block
+//! that collapses and spreads.
+
+mod common;
+
+/// V10: a Newtonian column of height H = 4 cm in an open box settles to hydrostatic rest.
+/// After t = 10 √(H/g) ≈ 0.64 s: max|v|/√(gH) < 0.05 (surface particles still jitter), KE/(M g H) < 1e-4, and
+/// dp/dz over the interior layers (third to eighth) within 25 % of −ρ g. Measured: 23 % steep,
+/// because the symmetric SPH gradient with the Wendland kernel at 2 spacings under-counts a
+/// linear field on the lattice, so the pressure that holds the column up is larger than
+/// hydrostatic by that factor (particle positions are right; the reported pressure is not). The
+/// level of p is reported, not asserted: the clamped free surface and the single boundary layer
+/// offset it.
+#[test]
+fn v10_column_settles_to_hydrostatic_rest() {
+    let (height, g, rho) = (0.04f64, 9.81f64, 1000.0f64);
+    let text = format!(
+        r#"
+[scene]
+particle_spacing = 0.004
+fps = 10
+frames = 8
+[[material]]
+name = "water"
+density = {rho}
+yield_stress = 0.0
+consistency = 0.05
+[[object]]
+name = "column"
+material = "water"
+primitive = {{ box = {{ min = [0.0, 0.0, 0.0], max = [0.04, 0.04, {height}] }} }}
+[[collider]]
+box = {{ min = [0.0, 0.0, 0.0], max = [0.04, 0.04, 0.2] }}
+friction = 1.0
+"#
+    );
+    let mut sim = common::simulation(&text);
+    let total_mass: f64 = sim.particles().mass.iter().map(|&m| f64::from(m)).sum();
+    while !sim.finished() {
+        sim.advance_frame().unwrap();
+    }
+    assert!(sim.clock().time > 10.0 * (height / g).sqrt());
+    let stats = sim.frame_stats().clone();
+    let speed_ratio = stats.max_speed / (g * height).sqrt();
+    let energy_ratio = stats.kinetic_energy / (total_mass * g * height);
+    assert!(speed_ratio < 0.05, "max|v|/√(gH) = {speed_ratio:e}");
+    assert!(energy_ratio < 1e-4, "KE/(MgH) = {energy_ratio:e}");
+    let p = sim.particles();
+    let top = p.position.iter().map(|x| x.z).fold(f32::MIN, f32::max) as f64 + 0.002;
+    // Hydrostatic profile below the surface layers and beyond the wall's kernel reach (2 layers):
+    // mean pressure of each lattice layer against ρ g (H − z). The bottom layer is reported, not
+    // asserted: one boundary layer pushes with pᵢ only (Akinci's form), so it carries about twice
+    // the load.
+    let layer_pressure = |lo: f32, hi: f32| {
+        let layer: Vec<usize> = (0..p.len()).filter(|&i| p.position[i].z >= lo && p.position[i].z < hi).collect();
+        let pressure = layer.iter().map(|&i| f64::from(sim.pressure()[i])).sum::<f64>() / layer.len() as f64;
+        let z = layer.iter().map(|&i| f64::from(p.position[i].z)).sum::<f64>() / layer.len() as f64;
+        (pressure, rho * g * (top - z))
+    };
+    let (bottom, bottom_hydrostatic) = layer_pressure(0.0, 0.004);
+    eprintln!("V10: max|v|/√(gH) {speed_ratio:.2e}, KE/(MgH) {energy_ratio:.2e}, bottom layer p {bottom:.1} Pa vs ρg(H−z) {bottom_hydrostatic:.1} Pa");
+    // Least-squares slope of p(z) over the interior layers: hydrostatics says −ρ g.
+    let layers: Vec<(f64, f64)> = (2..8)
+        .map(|k| {
+            let (pressure, hydrostatic) = layer_pressure(0.004 * k as f32, 0.004 * (k + 1) as f32);
+            eprintln!("  layer {k}: p {pressure:.1} Pa vs ρg(H−z) {hydrostatic:.1} Pa");
+            (top - hydrostatic / (rho * g), pressure)
+        })
+        .collect();
+    let n = layers.len() as f64;
+    let (mean_z, mean_p) = (layers.iter().map(|l| l.0).sum::<f64>() / n, layers.iter().map(|l| l.1).sum::<f64>() / n);
+    let slope = layers.iter().map(|l| (l.0 - mean_z) * (l.1 - mean_p)).sum::<f64>() / layers.iter().map(|l| (l.0 - mean_z).powi(2)).sum::<f64>();
+    eprintln!("  dp/dz = {slope:.1} Pa/m vs −ρg = {:.1}", -rho * g);
+    assert!((slope + rho * g).abs() < 0.25 * rho * g, "dp/dz = {slope}");
+}
+
+/// A frozen block (J = 1e8, cold) on the ground: its viscous time scale is years, so in 0.5 s it
+/// may move less than a tenth of the spacing (the implicit solve makes the step affordable).
+#[test]
+fn frozen_block_stays_put() {
+    let text = r#"
+[scene]
+particle_spacing = 0.005
+fps = 4
+frames = 3
+[[material]]
+name = "wax"
+preset = "paraffin_wax"
+jump_solid = 1e8
+[[object]]
+name = "block"
+material = "wax"
+primitive = { box = { min = [0.0, 0.0, 0.0], max = [0.04, 0.04, 0.04] } }
+temperature = { uniform = 20.0 }
+[[collider]]
+ground = { height = 0.0 }
+"#;
+    let mut sim = common::simulation(text);
+    let start = sim.particles().position.clone();
+    let ids = sim.particles().id.clone();
+    while !sim.finished() {
+        sim.advance_frame().unwrap();
+    }
+    let p = sim.particles();
+    let moved = (0..p.len())
+        .map(|i| {
+            let original = ids.iter().position(|&k| k == p.id[i]).unwrap();
+            (p.position[i] - start[original]).length()
+        })
+        .fold(0.0f32, f32::max);
+    eprintln!("frozen block: largest displacement {moved:e} m in {} s", sim.clock().time);
+    assert!(moved < 0.1 * 0.005, "moved {moved} m");
+}
+
+/// A fully molten block (wax at 90 °C: J = 10, Newtonian with η = (J + 1) K = 5.5 Pa·s)
+/// collapses and spreads as a viscous gravity current. Huppert 1982 (J. Fluid Mech. 121,
+/// "The propagation of two-dimensional and axisymmetric viscous gravity currents", eq. 3.9):
+/// for a fixed volume V on a no-slip floor the front reaches
+/// R(t) = 0.894 (g V³/(3ν))^{1/8} t^{1/8}. With a 6 cm cube that is 9.1 cm at t = 2 s; at
+/// 5 mm spacing the film is two particles thick by then, so the bound is 20 %.
+#[test]
+fn molten_block_spreads_as_a_viscous_gravity_current() {
+    let text = r#"
+[scene]
+particle_spacing = 0.005
+fps = 2
+frames = 5
+[[material]]
+name = "melt"
+preset = "paraffin_wax"
+[[object]]
+name = "block"
+material = "melt"
+primitive = { box = { min = [-0.03, -0.03, 0.0], max = [0.03, 0.03, 0.06] } }
+temperature = { uniform = 90.0 }
+[[collider]]
+ground = { height = 0.0 }
+friction = 1.0
+"#;
+    let mut sim = common::simulation(text);
+    let volume = 0.06f64.powi(3);
+    let nu = 5.5 / 900.0;
+    let huppert = |t: f64| 0.894 * (9.81 * volume.powi(3) / (3.0 * nu)).powf(0.125) * t.powf(0.125);
+    while !sim.finished() {
+        sim.advance_frame().unwrap();
+        let p = sim.particles();
+        // The front: the radius that 99 % of the particles lie within (a stray particle is no front).
+        let mut radii: Vec<f32> = p.position.iter().map(|x| x.truncate().length()).collect();
+        radii.sort_by(f32::total_cmp);
+        let front = f64::from(radii[(0.99 * radii.len() as f64) as usize]) + 0.0025;
+        let t = sim.clock().time;
+        eprintln!("t = {t:.2} s: front {front:.4} m, Huppert {:.4} m, height {:.4} m", huppert(t), p.position.iter().map(|x| x.z).fold(f32::MIN, f32::max));
+        if sim.finished() {
+            assert!((front - huppert(t)).abs() < 0.2 * huppert(t), "front {front} vs {}", huppert(t));
+        }
+    }
+}

@@ -1,0 +1,22 @@
+#!/usr/bin/env bash
+# Every test of the project: the Rust unit and integration tests, then the Python tests that
+# open the USD caches with Pixar's usd-core. Installs what is missing (a venv in .venv).
+set -euo pipefail
+cd "$(dirname "$0")/.."
+
+if [ ! -x .venv/bin/python ]; then
+    python3 -m venv .venv
+fi
+.venv/bin/python -m pip install --quiet --disable-pip-version-check -r tests/python/requirements.txt
+
+cargo build --release --bin viscomelt
+cargo test --release
+
+# pytest exits 5 when it collects nothing: that is a failure here, not a pass.
+status=0
+.venv/bin/python -m pytest -q tests/python || status=$?
+if [ "$status" -eq 5 ]; then
+    echo "pytest collected no tests" >&2
+    exit 1
+fi
+exit "$status"
