@@ -7,7 +7,7 @@ use serde::Serialize;
 use crate::Error;
 use crate::mesh::TriMesh;
 use crate::scene::{self, Scene, SceneSource};
-use crate::sim::{Simulation, Stage, StageTimes};
+use crate::sim::{Simulation, Stage};
 
 const DEMO_SCENE: &str = include_str!("../examples/demo.toml");
 const DEMO_BUNNY: &[u8] = include_bytes!("../examples/bunny.off");
@@ -162,9 +162,4 @@ pub fn run_benchmarks(steps: u32, only: Option<&str>) -> Result<BenchReport, Err
         threads: rayon::current_num_threads(),
         results,
     })
-}
-
-/// Per-stage times as a map, for JSON.
-pub fn stage_map(times: &StageTimes) -> Vec<(String, Option<f64>)> {
-    Stage::ALL.iter().map(|&s| (s.name().to_owned(), times.get(s))).collect()
 }

@@ -25,11 +25,13 @@ name = "a"
 density = 900.0
 conductivity = 0.25
 specific_heat = 2500.0
+latent_heat = 0.0
 [[material]]
 name = "b"
 density = 900.0
 conductivity = 0.25
 specific_heat = 2500.0
+latent_heat = 0.0
 {primitives}
 "#
     )

@@ -276,7 +276,7 @@ impl Simulation {
         let source_power_density = match (&settings.heat, &scene.thermal) {
             (Some(_), Some(thermal)) if !thermal.sources.is_empty() => {
                 let regions: Vec<(Primitive, f64)> =
-                    thermal.sources.iter().map(|s| (setup_primitive(&s.region), s.power_density)).collect();
+                    thermal.sources.iter().map(|s| (setup::primitive_of(&s.region), s.power_density)).collect();
                 particles
                     .position
                     .iter()
@@ -824,8 +824,4 @@ fn contain(colliders: &[ColliderState], particle_spacing: f32, position: &mut [V
             }
         }
     });
-}
-
-fn setup_primitive(spec: &crate::scene::PrimitiveSpec) -> Primitive {
-    setup::primitive_of(spec)
 }
