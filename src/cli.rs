@@ -142,7 +142,7 @@ fn run(scene: &Scene, flags: &OutputFlags, mesh: Option<crate::mesh::TriMesh>) -
         None => crate::run_scene(scene, &options, &mut on_progress),
     }
     .map_err(anyhow::Error::from)
-    .context("the run stopped; every frame written so far is readable")?;
+    .with_context(|| format!("{}: the run stopped; every frame written so far is readable", scene.source.display_name()))?;
     bar.finish_and_clear();
     if json {
         println!("{}", serde_json::json!({ "summary": summary_json(&summary) }));
@@ -193,7 +193,7 @@ fn print_summary(summary: &RunSummary) {
 
 fn check(path: &std::path::Path) -> anyhow::Result<()> {
     let scene = scene::from_toml_file(path).map_err(crate::Error::from)?;
-    let simulation = Simulation::new(&scene).map_err(crate::Error::from)?;
+    let simulation = Simulation::new(&scene).map_err(crate::Error::from).with_context(|| path.display().to_string())?;
     let particles = simulation.particles().len();
     let boundary = simulation.boundary().len();
     let bytes = particles * crate::sim::BYTES_PER_PARTICLE + boundary * 32;
