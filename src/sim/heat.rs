@@ -35,15 +35,18 @@ pub struct HeatTerms<'a> {
     pub source_power_density: &'a [f64],
     /// smoothing_length², m².
     pub smoothing_length_squared: f32,
+    /// [`area_calibration`] for the kernel and spacing.
+    pub area_calibration: f32,
 }
 
-/// A particle's exposed surface area, m², from the colour-field gradient: Aᵢ = Vᵢ |Σⱼ Vⱼ ∇W|
+/// A particle's exposed surface area, m², from the colour-field gradient: Aᵢ = C Vᵢ |Σⱼ Vⱼ ∇W|
 /// over fluid and boundary neighbours. The gradient of the smoothed indicator integrates to the
 /// surface area (|∇c| is a surface delta), so Σ Aᵢ approximates the free surface, and faces
-/// resting on a collider are covered by its boundary particles. Values under a quarter of a
-/// lattice face (interior noise) are treated as interior.
+/// resting on a collider are covered by its boundary particles. The discrete gradient
+/// under-counts that integral, so C ([`area_calibration`]) makes a flat lattice face come out
+/// at exactly its area. Values under a tenth of a lattice face (interior noise) count as interior.
 #[inline]
-pub fn exposed_area(i: usize, fluid: FluidView<'_>, boundary: BoundaryView<'_>, density: &[f32], particle_spacing: f32) -> f32 {
+pub fn exposed_area(i: usize, fluid: FluidView<'_>, boundary: BoundaryView<'_>, density: &[f32], particle_spacing: f32, calibration: f32) -> f32 {
     let kernel = fluid.kernel;
     let xi = fluid.position[i];
     let mut colour_gradient = Vec3::ZERO;
@@ -56,8 +59,33 @@ pub fn exposed_area(i: usize, fluid: FluidView<'_>, boundary: BoundaryView<'_>, 
         let offset = xi - boundary.position[b as usize];
         colour_gradient += boundary.volume[b as usize] * kernel.gradient(offset, offset.length());
     }
-    let area = fluid.mass[i] / density[i] * colour_gradient.length();
-    if area < 0.25 * particle_spacing * particle_spacing { 0.0 } else { area }
+    let area = calibration * fluid.mass[i] / density[i] * colour_gradient.length();
+    if area < 0.1 * particle_spacing * particle_spacing { 0.0 } else { area }
+}
+
+/// C such that a flat face of a lattice at `particle_spacing` gets an exposed area of exactly
+/// one lattice face per surface column: spacing² / Σₖ V |∇c| over the layers of a half-space
+/// lattice (with lattice volumes V = 1/Σ W).
+pub fn area_calibration(kernel: &super::kernel::Kernel, particle_spacing: f32) -> f32 {
+    let reach = (kernel.support_radius() / particle_spacing).ceil() as i32;
+    let volume = 1.0 / kernel.lattice_sum(particle_spacing);
+    let mut column = 0.0f32;
+    for layer in 0..=reach {
+        // Particle at depth (layer + ½) spacings under the face; the half-space fills z < 0.
+        let z = -(layer as f32 + 0.5) * particle_spacing;
+        let mut gradient = 0.0f32;
+        for i in -reach..=reach {
+            for j in -reach..=reach {
+                for k in 0..=(2 * reach + 1) {
+                    let other = glam::Vec3::new(i as f32 * particle_spacing, j as f32 * particle_spacing, -(k as f32 + 0.5) * particle_spacing);
+                    let offset = glam::Vec3::new(0.0, 0.0, z) - other;
+                    gradient += volume * kernel.gradient(offset, offset.length()).z;
+                }
+            }
+        }
+        column += volume * gradient.abs();
+    }
+    particle_spacing * particle_spacing / column
 }
 
 /// Heating rate of every particle.
@@ -116,13 +144,16 @@ pub fn heating_rate(
                 let distance_squared = offset.length_squared();
                 let distance = distance_squared.sqrt();
                 let shape = -f64::from(kernel.derivative(distance) * distance / (distance_squared + regularisation));
-                // The collider conducts like the material touching it: 4k²/(2k) = 2k.
-                let conductance = volume_i * f64::from(boundary.volume[b]) * 2.0 * ki * shape;
+                // The collider conducts like the material touching it (4k²/(2k) = 2k), with its
+                // temperature mirrored, T_b = 2 T_wall − Tᵢ, so that the wall temperature holds
+                // at the collider's surface, half a spacing in front of its particle layer:
+                // twice the plain pair flux.
+                let conductance = volume_i * f64::from(boundary.volume[b]) * 4.0 * ki * shape;
                 external += conductance * (wall_temperature - ti);
                 diagonal += conductance;
             }
             if exchanges_with_air {
-                let area = f64::from(exposed_area(i, fluid, boundary, terms.density, particle_spacing));
+                let area = f64::from(exposed_area(i, fluid, boundary, terms.density, particle_spacing, terms.area_calibration));
                 external += terms.surface_transfer * area * (terms.ambient - ti);
                 diagonal += terms.surface_transfer * area;
             }

@@ -34,6 +34,8 @@ pub struct HeatSettings {
     pub surface_transfer: f64,
     /// Thermal clock factor.
     pub time_scale: f64,
+    /// Calibration of the exposed-area estimate (see [`heat::area_calibration`]).
+    pub area_calibration: f32,
 }
 
 /// Everything about the scene that a step needs, resolved once.
@@ -245,6 +247,7 @@ impl Simulation {
             ambient: thermal.ambient,
             surface_transfer: scene.thermal.as_ref().map_or(0.0, |t| t.surface_transfer),
             time_scale: thermal.time_scale,
+            area_calibration: heat::area_calibration(&kernel, particle_spacing),
         });
         let settings = Settings {
             particle_spacing,
@@ -669,6 +672,7 @@ impl Simulation {
                 surface_transfer: heat_settings.surface_transfer,
                 source_power_density,
                 smoothing_length_squared,
+                area_calibration: heat_settings.area_calibration,
             };
             let max_weight = Self::timed(times, Stage::Heat, || {
                 heat::heating_rate(
