@@ -25,6 +25,9 @@ pub struct Scratch {
     pub viscosity: Vec<f32>,
     /// Acceleration from every explicit force, m/s².
     pub acceleration: Vec<Vec3>,
+    /// Viscous acceleration at the step's start velocities, m/s²: added to `acceleration` when
+    /// viscosity is explicit; its diagonal weights decide `auto` either way.
+    pub explicit_viscous: Vec<Vec3>,
     /// dT/dt on the thermal clock, K/s (heat scenes only).
     pub heat_rate: Vec<f64>,
     /// Power exchanged with the surroundings per particle, W (heat scenes only).

@@ -618,19 +618,20 @@ impl Simulation {
             };
             let (max_acceleration, max_weight) = Self::timed(times, Stage::Forces, || {
                 scratch.acceleration.resize(particles.len(), Vec3::ZERO);
-                scratch.viscous_acceleration.resize(particles.len(), Vec3::ZERO);
+                scratch.explicit_viscous.resize(particles.len(), Vec3::ZERO);
                 let gravity = settings.gravity;
                 let (density, pressure_field, velocity) = (&scratch.density, &scratch.pressure, &particles.velocity);
                 scratch
                     .acceleration
                     .par_iter_mut()
+                    .zip(scratch.explicit_viscous.par_iter_mut())
                     .enumerate()
-                    .map(|(i, a)| {
-                        let (viscous, weight) = viscosity::viscous_acceleration(i, fluid, walls, terms, velocity);
+                    .map(|(i, (a, viscous))| {
+                        let weight;
+                        (*viscous, weight) = viscosity::viscous_acceleration(i, fluid, walls, terms, velocity);
                         *a = gravity + pressure::pressure_acceleration(i, fluid, walls, density, pressure_field);
-                        ((*a + viscous).length(), weight, viscous)
+                        ((*a + *viscous).length(), weight)
                     })
-                    .map(|(a, w, _)| (a, w))
                     .reduce(|| (0.0, 0.0), |x, y| (x.0.max(y.0), x.1.max(y.1)))
             });
             let max_speed = particles.velocity.par_iter().map(|v| v.length()).reduce(|| 0.0, f32::max);
@@ -652,12 +653,7 @@ impl Simulation {
             if implicit_viscosity {
                 limits.viscous = f64::INFINITY;
             } else {
-                Self::timed(times, Stage::Forces, || {
-                    let velocity = &particles.velocity;
-                    scratch.acceleration.par_iter_mut().enumerate().for_each(|(i, a)| {
-                        *a += viscosity::viscous_acceleration(i, fluid, walls, terms, velocity).0;
-                    });
-                });
+                scratch.acceleration.par_iter_mut().zip(scratch.explicit_viscous.par_iter()).for_each(|(a, v)| *a += *v);
             }
         }
 
