@@ -166,6 +166,13 @@ impl Simulation {
     }
 
     fn build(scene: &Scene, meshes: &mut Vec<(usize, TriMesh)>) -> Result<Self, SimError> {
+        // Refused before any mesh is loaded or sampled.
+        if scene.solver.pressure == PressureSolver::Dfsph {
+            return Err(SimError::Unsupported {
+                field: "pressure",
+                message: "\"dfsph\" is not available yet in this build; use \"wcsph\"".to_owned(),
+            });
+        }
         let particle_spacing = scene.scene.particle_spacing as f32;
         let kernel = Kernel::new(scene.solver.kernel, 2.0 * particle_spacing);
         let lattice_volume = 1.0 / kernel.lattice_sum(particle_spacing);
@@ -268,12 +275,6 @@ impl Simulation {
             viscosity_tolerance: scene.solver.viscosity_tolerance,
             viscosity_max_iterations: scene.solver.viscosity_max_iterations,
         };
-        if settings.pressure == PressureSolver::Dfsph {
-            return Err(SimError::Unsupported {
-                field: "pressure",
-                message: "\"dfsph\" is not available yet in this build; use \"wcsph\"".to_owned(),
-            });
-        }
 
         let rest_density: Vec<f32> = particles.material.iter().map(|&m| materials[m as usize].rest_density).collect();
         let source_power_density = match (&settings.heat, &scene.thermal) {
