@@ -3,12 +3,12 @@
 mod common;
 
 use glam::Vec3;
-use viscomelt::scene::KernelKind;
+use viscomelt::scene::{KernelKind, ViscousOperator};
 use viscomelt::sim::density::compute_density;
 use viscomelt::sim::domain::Periodicity;
 use viscomelt::sim::neighbours::{NeighbourLists, SpatialGrid, find_neighbours};
 use viscomelt::sim::view::{BoundaryView, FluidView};
-use viscomelt::sim::viscosity::{ViscousTerms, viscous_acceleration};
+use viscomelt::sim::viscosity::{ViscousTerms, compute_strain_rate, viscous_acceleration};
 use viscomelt::sim::Kernel;
 
 fn blob(extra_solver: &str, jump: f64) -> String {
@@ -76,9 +76,12 @@ fn angular_momentum_is_conserved() {
     }
 }
 
-/// Rigid rotation: (vᵢ − vⱼ)·(xᵢ − xⱼ) = 0 for every pair, so the Weiler viscous force vanishes
-/// exactly; with f32 arithmetic it must stay below 1e-6 of the centripetal acceleration ω²R,
-/// even at J = 1e8.
+/// Rigid rotation feels no viscous force with either operator, even at J = 1e8: Weiler's
+/// central pair term (vᵢ − vⱼ)·(xᵢ − xⱼ) vanishes for every pair, and the strain operator
+/// subtracts the local rotation ω̄ × (xⱼ − xᵢ), which the corrected gradient gets exact wherever
+/// its correction matrix is regular (all of this sphere at 5 mm). With f32 arithmetic |a| must
+/// stay below 1e-6 of the centripetal acceleration ω²R scaled by ν/spacing², and the same
+/// operator must act on a shear flow.
 #[test]
 fn rigid_rotation_feels_no_viscous_force() {
     let sim = common::simulation(&blob("", 1e8));
@@ -99,14 +102,29 @@ fn rigid_rotation_feels_no_viscous_force() {
     let velocity: Vec<Vec3> = p.position.iter().map(|x| omega.cross(*x)).collect();
     let eta = sim.materials()[0].gnf.rest_viscosity(1e8) as f32;
     let viscosity = vec![eta; p.len()];
-    let terms = ViscousTerms { density: &density, viscosity: &viscosity, friction: &[], rigid: &[], smoothing_length_squared: spacing * spacing };
-    let largest = (0..p.len()).map(|i| viscous_acceleration(i, fluid, walls, terms, &velocity).0.length()).fold(0.0, f32::max);
-    let centripetal = omega.length_squared() * 0.03;
-    // Compare with the same operator on a shear flow, which it must not miss.
     let shear: Vec<Vec3> = p.position.iter().map(|x| Vec3::new(x.z * x.z, 0.0, 0.0)).collect();
-    let shear_response = (0..p.len()).map(|i| viscous_acceleration(i, fluid, walls, terms, &shear).0.length()).fold(0.0, f32::max);
-    assert!(largest < 1e-6 * eta / 900.0 * centripetal / (spacing * spacing), "rigid rotation: |a| = {largest:e}");
-    assert!(shear_response > 1e3 * largest, "the operator must act on shear: {shear_response:e} vs {largest:e}");
+    let centripetal = omega.length_squared() * 0.03;
+    for operator in [ViscousOperator::Strain, ViscousOperator::Weiler] {
+        let response = |field: &[Vec3]| {
+            let (mut strain_rate, mut rotation) = (Vec::new(), Vec::new());
+            compute_strain_rate(fluid, walls, field, &density, &mut strain_rate, &mut rotation);
+            let terms = ViscousTerms {
+                operator,
+                density: &density,
+                viscosity: &viscosity,
+                rotation: &rotation,
+                friction: &[],
+                rigid: &[],
+                smoothing_length_squared: spacing * spacing,
+                lattice_response: sim.settings().lattice_response,
+            };
+            (0..p.len()).map(|i| viscous_acceleration(i, fluid, walls, terms, field).0.length()).fold(0.0, f32::max)
+        };
+        let largest = response(&velocity);
+        let shear_response = response(&shear);
+        assert!(largest < 1e-6 * eta / 900.0 * centripetal / (spacing * spacing), "{operator:?}, rigid rotation: |a| = {largest:e}");
+        assert!(shear_response > 1e3 * largest, "{operator:?} must act on shear: {shear_response:e} vs {largest:e}");
+    }
 }
 
 /// Galilean invariance: a block translating uniformly (no gravity, no colliders) neither

@@ -15,24 +15,23 @@ fn coarsest(variant: Variant) -> CaseResult {
     r
 }
 
-/// Backward Euler (implicit, 10× the step) and forward Euler (explicit) on the same Weiler
-/// operator: the centre-line velocity at t = 0.0225, 0.045 and 0.1125 s agrees within 2 %
-/// (measured 0.04 %, 0.02 %, 1.2 %), and at t = 0.0225 s both are within 2 % of Morris et al.'s
-/// series (measured 0.9 %). Later samples are not asserted: the operator diffuses shear at 0.56 ν
-/// on the lattice (tests/validate_domain.rs, an open defect), so both overshoot the series, and
-/// by t = 1 s the two differ (0.83 and 2.17 u_max), which is not diagnosed yet.
+/// Backward Euler (implicit, 4.4× the step) and forward Euler (explicit) on the same strain
+/// operator: the centre-line velocity at t = 0.0225, 0.045 and 0.1125 s agrees within 6 %
+/// (measured 3.5 %, 4.5 %, 3.5 %: backward Euler's first-order time error at dt = 4.5 ms against
+/// the slowest mode's 0.1 s), and at t = 0.0225 s both are within 3 % of Morris et al.'s series
+/// (measured 1.1 % explicit, 2.5 % implicit).
 #[test]
 fn v1_implicit_and_explicit_viscosity_agree() {
     let explicit = coarsest(Variant::DFSPH_EXPLICIT);
     let implicit = coarsest(Variant::DFSPH_IMPLICIT);
-    assert!(implicit.substeps * 5 < explicit.substeps, "implicit {} vs explicit {} substeps", implicit.substeps, explicit.substeps);
+    assert!(implicit.substeps * 4 < explicit.substeps, "implicit {} vs explicit {} substeps", implicit.substeps, explicit.substeps);
     for (e, i) in explicit.metrics.iter().zip(&implicit.metrics).take(3) {
         let difference = (e.value - i.value).abs() / e.value.abs();
-        assert!(difference < 0.02, "{}: explicit {} implicit {}", e.name, e.value, i.value);
+        assert!(difference < 0.06, "{}: explicit {} implicit {}", e.name, e.value, i.value);
     }
     for r in [&explicit, &implicit] {
         let first = &r.metrics[0];
         let reference = first.reference.expect("the series value");
-        assert!((first.value - reference).abs() < 0.02 * reference, "{} {}: {} vs {}", r.series, first.name, first.value, reference);
+        assert!((first.value - reference).abs() < 0.03 * reference, "{} {}: {} vs {}", r.series, first.name, first.value, reference);
     }
 }

@@ -61,6 +61,22 @@ fn lattice_sum_converges_to_the_inverse_cell_volume() {
     assert!((fine - 1.0).abs() < 1e-3, "Σ W dx³ = {fine} at 6 spacings");
 }
 
+/// The pair Laplacian's lattice response at a support of 2 spacings and ε = 0.01 spacing²,
+/// against an independent NumPy evaluation of the same lattice sum (0.942998 Wendland,
+/// 1.012774 cubic), and → 1 as the support widens (the continuum limit: at 6 spacings to 2e-3,
+/// measured 0.99866 Wendland, of which ε costs about 1e-3).
+#[test]
+fn pair_laplacian_lattice_response() {
+    let spacing = 0.001f32;
+    let regularisation = 0.01 * spacing * spacing;
+    for (kind, reference) in [(KernelKind::Wendland, 0.942_998f32), (KernelKind::Cubic, 1.012_774)] {
+        let response = Kernel::new(kind, 2.0 * spacing).pair_laplacian_lattice_response(spacing, regularisation);
+        assert!((response - reference).abs() < 1e-5, "{kind:?}: {response} vs {reference}");
+        let wide = Kernel::new(kind, 6.0 * spacing).pair_laplacian_lattice_response(spacing, regularisation);
+        assert!((wide - 1.0).abs() < 2e-3, "{kind:?} at 6 spacings: {wide}");
+    }
+}
+
 /// The grid finds exactly the pairs a brute-force search finds (random points, several cell
 /// occupancies, points far apart included).
 #[test]

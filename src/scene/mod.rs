@@ -122,6 +122,8 @@ pub struct SolverSettings {
     pub pressure: PressureSolver,
     /// Viscosity integration.
     pub viscosity: ViscositySolver,
+    /// Discretisation of the viscous term.
+    pub viscous_operator: ViscousOperator,
     /// Rigid limit for frozen clusters.
     pub rigid: RigidMode,
     /// Heat conduction integration.
@@ -159,6 +161,7 @@ impl Default for SolverSettings {
         Self {
             pressure: PressureSolver::default(),
             viscosity: ViscositySolver::default(),
+            viscous_operator: ViscousOperator::default(),
             rigid: RigidMode::default(),
             heat: HeatSolver::default(),
             kernel: KernelKind::default(),
@@ -199,6 +202,21 @@ pub enum ViscositySolver {
     /// Implicit where the explicit viscous limit would be the smallest step limit.
     #[default]
     Auto,
+}
+
+/// How the viscous term ∇·(η (∇v + ∇vᵀ))/ρ is discretised.
+#[derive(Debug, Clone, Copy, Serialize, Deserialize, PartialEq, Eq, Default)]
+#[serde(rename_all = "snake_case")]
+pub enum ViscousOperator {
+    /// The pair Laplacian of Morris et al. 1997 on each particle's velocity relative to the
+    /// local rotation (from the corrected velocity gradient), normalised on the rest lattice:
+    /// isotropic on the lattice, zero under rigid rotation, linear momentum exact.
+    #[default]
+    Strain,
+    /// Central pair forces along xᵢⱼ (Weiler et al. 2018, eq. 10): angular momentum exact, but
+    /// with a support of 2 spacings it carries shear along the lattice axes at 0.57 ν and along
+    /// its diagonals at 1.19 ν.
+    Weiler,
 }
 
 /// Whether frozen clusters move as rigid bodies.

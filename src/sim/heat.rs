@@ -36,6 +36,9 @@ pub struct HeatTerms<'a> {
     pub source_power_density: &'a [f64],
     /// smoothing_length², m².
     pub smoothing_length_squared: f32,
+    /// Response of the pair Laplacian on the rest lattice
+    /// ([`Kernel::pair_laplacian_lattice_response`]), which the conductances are divided by.
+    pub lattice_response: f32,
     /// [`area_calibration`] for the kernel and spacing.
     pub area_calibration: f32,
 }
@@ -90,12 +93,14 @@ pub fn area_calibration(kernel: &super::kernel::Kernel, particle_spacing: f32) -
 }
 
 /// The pair shape factor −x·∇W(r)/(r² + ε) ≥ 0 at `offset` (Cleary & Monaghan 1999, eq. 26),
-/// 1/m⁴; ε = `regularisation` keeps coincident particles finite.
+/// divided by the pair Laplacian's response on the rest lattice `lattice_response`
+/// ([`Kernel::pair_laplacian_lattice_response`]) so that the conduction is exact there, 1/m⁴;
+/// ε = `regularisation` keeps coincident particles finite.
 #[inline]
-pub fn conduction_shape(kernel: &Kernel, offset: Vec3, regularisation: f32) -> f64 {
+pub fn conduction_shape(kernel: &Kernel, offset: Vec3, regularisation: f32, lattice_response: f32) -> f64 {
     let distance_squared = offset.length_squared();
     let distance = distance_squared.sqrt();
-    -f64::from(kernel.derivative(distance) * distance / (distance_squared + regularisation))
+    -f64::from(kernel.derivative(distance) * distance / (distance_squared + regularisation)) / f64::from(lattice_response)
 }
 
 /// Conductance Gᵢⱼ = Vᵢ Vⱼ · 4kᵢkⱼ/(kᵢ + kⱼ) · shape between two particles, W/K: symmetric in
@@ -153,7 +158,7 @@ pub fn heating_rate(
                 let j = j as usize;
                 let kj = terms.materials[terms.material[j] as usize].properties.conductivity;
                 let volume_j = f64::from(fluid.mass[j] / terms.density[j]);
-                let conductance = pair_conductance(volume_i, volume_j, ki, kj, conduction_shape(kernel, fluid.offset(xi, j), regularisation));
+                let conductance = pair_conductance(volume_i, volume_j, ki, kj, conduction_shape(kernel, fluid.offset(xi, j), regularisation, terms.lattice_response));
                 internal += conductance * (temperature[j] - ti);
                 diagonal += conductance;
             }
@@ -161,7 +166,7 @@ pub fn heating_rate(
             for &b in boundary.neighbours.of(i) {
                 let b = b as usize;
                 let Some(wall_temperature) = terms.collider_temperature[boundary.collider[b] as usize] else { continue };
-                let shape = conduction_shape(kernel, fluid.wall_offset(xi, boundary.position[b]), regularisation);
+                let shape = conduction_shape(kernel, fluid.wall_offset(xi, boundary.position[b]), regularisation, terms.lattice_response);
                 let conductance = collider_conductance(volume_i, f64::from(boundary.volume[b]), ki, shape);
                 external += conductance * (wall_temperature - ti);
                 diagonal += conductance;

@@ -93,13 +93,13 @@ fn assemble(fluid: FluidView<'_>, boundary: BoundaryView<'_>, terms: HeatTerms<'
                 let j = j as usize;
                 let kj = terms.materials[terms.material[j] as usize].properties.conductivity;
                 let volume_j = f64::from(fluid.mass[j] / terms.density[j]);
-                *g = heat::pair_conductance(volume_i, volume_j, ki, kj, heat::conduction_shape(kernel, fluid.offset(xi, j), regularisation));
+                *g = heat::pair_conductance(volume_i, volume_j, ki, kj, heat::conduction_shape(kernel, fluid.offset(xi, j), regularisation, terms.lattice_response));
             }
             let (mut conductance, mut source) = (0.0f64, 0.0f64);
             for &b in boundary.neighbours.of(i) {
                 let b = b as usize;
                 let Some(wall_temperature) = terms.collider_temperature[boundary.collider[b] as usize] else { continue };
-                let shape = heat::conduction_shape(kernel, fluid.wall_offset(xi, boundary.position[b]), regularisation);
+                let shape = heat::conduction_shape(kernel, fluid.wall_offset(xi, boundary.position[b]), regularisation, terms.lattice_response);
                 let g = heat::collider_conductance(volume_i, f64::from(boundary.volume[b]), ki, shape);
                 conductance += g;
                 source += g * wall_temperature;

@@ -1,19 +1,23 @@
-//! Implicit viscosity: backward Euler on the Weiler et al. 2018 operator, solved matrix-free by
-//! preconditioned conjugate gradients.
+//! Implicit viscosity: backward Euler on the viscous operator ([`super::viscosity`]), solved
+//! matrix-free by preconditioned conjugate gradients.
 //!
-//! With the viscous acceleration a = A v (A from [`super::viscosity::viscous_acceleration`],
-//! η lagged from the start of the step), the step solves (M − dt M A) v′ = M v*, where v* is the
-//! velocity after the other forces and M the masses. M A is symmetric negative semi-definite
-//! (the pair coefficients mᵢ kᵢⱼ are symmetric), so the system is symmetric positive definite
-//! and CG applies (Weiler et al. 2018, §4). The preconditioner is the inverse of the 3 × 3
-//! diagonal blocks (block Jacobi); the initial guess is v* plus the previous step's viscous
-//! velocity change (warm start).
+//! With the viscous acceleration a = A v + s (A from [`super::viscosity::viscous_acceleration`],
+//! η lagged from the start of the step; s the `Strain` operator's rotation term, lagged with the
+//! rotation rates, zero for `Weiler`), the step solves (M − dt M A) v′ = M (v* + dt s), where v*
+//! is the velocity after the other forces and M the masses. M A is symmetric negative
+//! semi-definite (the pair coefficients mᵢ kᵢⱼ are symmetric), so the system is symmetric
+//! positive definite and CG applies (Weiler et al. 2018, §4). Lagging s keeps a rigid rotation
+//! exact and the steady state of a driven flow exact; a shear mode decays by (1 + a)/(1 + 2a)
+//! per step instead of e^(−a) (a = dt ν k²), so stiff shear still relaxes geometrically. The
+//! preconditioner is the inverse of the 3 × 3 diagonal blocks (block Jacobi); the initial guess
+//! is v* plus the previous step's viscous velocity change (warm start).
 
 use glam::{Mat3, Vec3};
 use rayon::prelude::*;
 
 use super::view::{BoundaryView, FluidView};
-use super::viscosity::{self, LAPLACIAN_FACTOR, PAIR_REGULARISATION, ViscousTerms};
+use super::viscosity::{self, ViscousTerms};
+use crate::scene::ViscousOperator;
 
 /// Working vectors of the solver, reused between steps.
 #[derive(Debug, Default)]
@@ -23,7 +27,9 @@ pub struct ViscositySolverScratch {
     preconditioned: Vec<Vec3>,
     product: Vec<Vec3>,
     block_inverse: Vec<Mat3>,
-    /// wᵢⱼ of every fluid pair, aligned with the neighbour lists: (A v)ᵢ = Σⱼ wᵢⱼ ((vᵢ − vⱼ)·xᵢⱼ) xᵢⱼ.
+    /// v* + dt s.
+    shifted_rhs: Vec<Vec3>,
+    /// wᵢⱼ of every fluid pair ([`ViscousTerms::pair_weight`]), aligned with the neighbour lists.
     pair_weight: Vec<f32>,
     /// wᵢᵦ of every fluid–boundary pair, aligned with the boundary neighbour lists.
     boundary_weight: Vec<f32>,
@@ -38,30 +44,22 @@ pub struct SolveReport {
     pub relative_residual: f64,
 }
 
-/// The pair weights of the Weiler operator, fixed for the solve (η lagged, positions at the
-/// start of the step): wᵢⱼ = 10/ρᵢ · mⱼ/ρⱼ · η̄ᵢⱼ/(r² + ε) · W′(r)/r (≤ 0), and for colliders
-/// the same with Vᵦ and friction × ηᵢ. Computing them once makes each CG iteration a sum of
-/// multiply-adds.
+/// The pair weights of the operator, fixed for the solve (η lagged, positions at the start of
+/// the step; [`ViscousTerms::pair_weight`], [`ViscousTerms::wall_weight`]). Computing them once
+/// makes each CG iteration a sum of multiply-adds.
 fn pair_weights(fluid: FluidView<'_>, boundary: BoundaryView<'_>, terms: ViscousTerms<'_>, pair: &mut Vec<f32>, wall: &mut Vec<f32>) {
     let kernel = fluid.kernel;
-    let regularisation = PAIR_REGULARISATION * terms.smoothing_length_squared;
     pair.resize(fluid.neighbours.indices.len(), 0.0);
     wall.resize(boundary.neighbours.indices.len(), 0.0);
-    let weight = |offset: Vec3| {
-        let distance_squared = offset.length_squared();
-        let distance = distance_squared.sqrt();
-        if distance <= 0.0 { 0.0 } else { kernel.derivative(distance) / distance / (distance_squared + regularisation) }
-    };
     fluid.neighbours.rows_mut(pair).into_par_iter().for_each(|(i, row)| {
         let xi = fluid.position[i];
-        let scale = LAPLACIAN_FACTOR / terms.density[i];
         for (w, &j) in row.iter_mut().zip(fluid.neighbours.of(i)) {
             let j = j as usize;
             *w = if terms.both_rigid(i, j) {
                 0.0
             } else {
                 let eta = viscosity::pair_mean(terms.viscosity[i], terms.viscosity[j]);
-                scale * fluid.mass[j] / terms.density[j] * eta * weight(fluid.offset(xi, j))
+                terms.pair_weight(kernel, i, fluid.offset(xi, j), fluid.mass[j] / terms.density[j], eta)
             };
         }
     });
@@ -74,27 +72,49 @@ fn pair_weights(fluid: FluidView<'_>, boundary: BoundaryView<'_>, terms: Viscous
     });
 }
 
-/// The 3 × 3 diagonal block of (I − dt A) for particle `i`: I − dt Σⱼ wᵢⱼ xᵢⱼ xᵢⱼᵀ.
-fn diagonal_block(i: usize, fluid: FluidView<'_>, boundary: BoundaryView<'_>, weights: (&[f32], &[f32]), dt: f32) -> Mat3 {
+/// v* + dt sᵢ: the lagged rotation term of the `Strain` operator,
+/// sᵢ = Σⱼ kᵢⱼ ω̄ᵢⱼ × (xᵢ − xⱼ) (v* itself for `Weiler`).
+fn shift_rhs(fluid: FluidView<'_>, terms: ViscousTerms<'_>, pair: &[f32], dt: f32, rhs: &[Vec3], out: &mut Vec<Vec3>) {
+    out.resize(rhs.len(), Vec3::ZERO);
+    out.par_iter_mut().enumerate().for_each(|(i, o)| {
+        *o = rhs[i];
+        if terms.operator != ViscousOperator::Strain || terms.rotation.is_empty() {
+            return;
+        }
+        let xi = fluid.position[i];
+        let spin_i = terms.rotation[i];
+        let start = fluid.neighbours.offsets[i] as usize;
+        let mut rotation_term = Vec3::ZERO;
+        for (k, &j) in fluid.neighbours.of(i).iter().enumerate() {
+            let j = j as usize;
+            rotation_term += pair[start + k] * (0.5 * (spin_i + terms.rotation[j])).cross(fluid.offset(xi, j));
+        }
+        *o += dt * rotation_term;
+    });
+}
+
+/// The 3 × 3 diagonal block of (I − dt A) for particle `i`: I + dt Σⱼ kᵢⱼ I (`Strain`) or
+/// I − dt Σⱼ wᵢⱼ xᵢⱼ xᵢⱼᵀ (`Weiler`), with the colliders' drag.
+fn diagonal_block(i: usize, fluid: FluidView<'_>, boundary: BoundaryView<'_>, terms: ViscousTerms<'_>, weights: (&[f32], &[f32]), dt: f32) -> Mat3 {
     let xi = fluid.position[i];
     let mut block = Mat3::IDENTITY;
-    let mut add = |offset: Vec3, w: f32| {
-        let w = -dt * w;
-        block += Mat3::from_cols(offset * (w * offset.x), offset * (w * offset.y), offset * (w * offset.z));
-    };
     let start = fluid.neighbours.offsets[i] as usize;
     for (k, &j) in fluid.neighbours.of(i).iter().enumerate() {
-        add(fluid.offset(xi, j as usize), weights.0[start + k]);
+        let offset = fluid.offset(xi, j as usize);
+        // The fluid pair's diagonal part equals the collider drag of the same weight.
+        block -= dt * terms.wall_drag(weights.0[start + k], offset);
     }
     let start = boundary.neighbours.offsets[i] as usize;
     for (k, &b) in boundary.neighbours.of(i).iter().enumerate() {
-        add(fluid.wall_offset(xi, boundary.position[b as usize]), weights.1[start + k]);
+        let offset = fluid.wall_offset(xi, boundary.position[b as usize]);
+        block -= dt * terms.wall_drag(weights.1[start + k], offset);
     }
     block
 }
 
 /// (v − dt A v)ᵢ for every particle, into `out`.
-fn apply(fluid: FluidView<'_>, boundary: BoundaryView<'_>, weights: (&[f32], &[f32]), dt: f32, v: &[Vec3], out: &mut [Vec3]) {
+fn apply(fluid: FluidView<'_>, boundary: BoundaryView<'_>, terms: ViscousTerms<'_>, weights: (&[f32], &[f32]), dt: f32, v: &[Vec3], out: &mut [Vec3]) {
+    let strain = terms.operator == ViscousOperator::Strain;
     out.par_iter_mut().enumerate().for_each(|(i, o)| {
         let xi = fluid.position[i];
         let vi = v[i];
@@ -102,13 +122,18 @@ fn apply(fluid: FluidView<'_>, boundary: BoundaryView<'_>, weights: (&[f32], &[f
         let start = fluid.neighbours.offsets[i] as usize;
         for (k, &j) in fluid.neighbours.of(i).iter().enumerate() {
             let j = j as usize;
-            let offset = fluid.offset(xi, j);
-            acceleration += (weights.0[start + k] * (vi - v[j]).dot(offset)) * offset;
+            let w = weights.0[start + k];
+            acceleration += if strain {
+                w * (v[j] - vi)
+            } else {
+                let offset = fluid.offset(xi, j);
+                (w * (vi - v[j]).dot(offset)) * offset
+            };
         }
         let start = boundary.neighbours.offsets[i] as usize;
         for (k, &b) in boundary.neighbours.of(i).iter().enumerate() {
             let offset = fluid.wall_offset(xi, boundary.position[b as usize]);
-            acceleration += (weights.1[start + k] * vi.dot(offset)) * offset;
+            acceleration += terms.wall_drag(weights.1[start + k], offset) * vi;
         }
         *o = vi - dt * acceleration;
     });
@@ -148,18 +173,20 @@ pub fn solve(
 ) -> SolveReport {
     let SolveControl { dt, tolerance, max_iterations } = control;
     let n = rhs.len();
-    let ViscositySolverScratch { residual, direction, preconditioned, product, block_inverse, pair_weight, boundary_weight } = scratch;
+    let ViscositySolverScratch { residual, direction, preconditioned, product, block_inverse, shifted_rhs, pair_weight, boundary_weight } = scratch;
     for v in [&mut *residual, &mut *direction, &mut *preconditioned, &mut *product] {
         v.resize(n, Vec3::ZERO);
     }
     pair_weights(fluid, boundary, terms, pair_weight, boundary_weight);
+    shift_rhs(fluid, terms, pair_weight, dt, rhs, shifted_rhs);
+    let rhs = shifted_rhs.as_slice();
     let weights = (pair_weight.as_slice(), boundary_weight.as_slice());
     block_inverse.resize(n, Mat3::IDENTITY);
-    block_inverse.par_iter_mut().enumerate().for_each(|(i, m)| *m = diagonal_block(i, fluid, boundary, weights, dt).inverse());
+    block_inverse.par_iter_mut().enumerate().for_each(|(i, m)| *m = diagonal_block(i, fluid, boundary, terms, weights, dt).inverse());
     let mass = fluid.mass;
     let fixed = terms.rigid;
     let is_fixed = |i: usize| !fixed.is_empty() && fixed[i];
-    apply(fluid, boundary, weights, dt, velocity, product);
+    apply(fluid, boundary, terms, weights, dt, velocity, product);
     residual.par_iter_mut().enumerate().for_each(|(i, r)| *r = if is_fixed(i) { Vec3::ZERO } else { rhs[i] - product[i] });
     preconditioned.par_iter_mut().enumerate().for_each(|(i, z)| *z = block_inverse[i] * residual[i]);
     direction.copy_from_slice(preconditioned);
@@ -174,7 +201,7 @@ pub fn solve(
     }
     let mut iterations = 0;
     while residual_norm > tolerance * rhs_norm && iterations < max_iterations {
-        apply(fluid, boundary, weights, dt, direction, product);
+        apply(fluid, boundary, terms, weights, dt, direction, product);
         if !fixed.is_empty() {
             product.par_iter_mut().zip(fixed.par_iter()).for_each(|(p, &f)| {
                 if f {

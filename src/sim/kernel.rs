@@ -104,4 +104,32 @@ impl Kernel {
         }
         sum as f32
     }
+
+    /// The response c of the pair Laplacian 2 Σⱼ Vⱼ F(rᵢⱼ) (fⱼ − fᵢ), F = −r W′(r)/(r² + ε)
+    /// (Brookshaw 1985; Cleary & Monaghan 1999; Morris et al. 1997), to f = z² on the full rest
+    /// lattice of `particle_spacing` with the lattice volume 1/[`Self::lattice_sum`]: the
+    /// operator gives c ∇²f instead of ∇²f (c = 0.943 Wendland, 1.013 cubic at a support of 2
+    /// spacings, ε = 0.01 spacing²). Second moments of a cubic lattice are isotropic, so the same
+    /// c holds for every direction and every quadratic field, and dividing by it makes the pair
+    /// Laplacian exact there. `regularisation` is ε, m².
+    pub fn pair_laplacian_lattice_response(&self, particle_spacing: f32, regularisation: f32) -> f32 {
+        let reach = (self.support_radius / particle_spacing).ceil() as i32;
+        let volume = 1.0 / f64::from(self.lattice_sum(particle_spacing));
+        let mut sum = 0.0f64;
+        for i in -reach..=reach {
+            for j in -reach..=reach {
+                for k in -reach..=reach {
+                    let offset = Vec3::new(i as f32, j as f32, k as f32) * particle_spacing;
+                    let distance_squared = offset.length_squared();
+                    if distance_squared == 0.0 {
+                        continue;
+                    }
+                    let distance = distance_squared.sqrt();
+                    let shape = -f64::from(self.derivative(distance)) * f64::from(distance) / f64::from(distance_squared + regularisation);
+                    sum += volume * shape * f64::from(offset.z * offset.z);
+                }
+            }
+        }
+        sum as f32
+    }
 }

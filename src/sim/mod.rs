@@ -61,6 +61,9 @@ pub enum SimError {
     /// The thread pool could not be built.
     #[error("[solver] field `threads`: cannot start {threads} threads: {message}")]
     Threads { threads: usize, message: String },
+    /// [`Simulation::hold`] got flags for a different number of particles.
+    #[error("hold: {flags} flags for {particles} particles")]
+    HoldLength { flags: usize, particles: usize },
     /// A method the scene asks for that this build does not provide.
     #[error("[solver] field `{field}`: {message}")]
     Unsupported { field: &'static str, message: String },

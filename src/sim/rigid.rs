@@ -223,9 +223,9 @@ impl RigidClusters {
     }
 
     /// Collider friction on the clusters, implicit at the body level: each cluster's rigid
-    /// motion U = (V, ω) solves (M₆ − dt K₆) U′ = M₆ U, where K₆ gathers the Weiler collider
-    /// term of its members, fᵢ = mᵢ Σᵦ wᵢᵦ xᵢᵦ xᵢᵦᵀ vᵢ with vᵢ = V + ω × rᵢ
-    /// ([`ViscousTerms::wall_weight`], friction × the member's own η): the same drag a fluid
+    /// motion U = (V, ω) solves (M₆ − dt K₆) U′ = M₆ U, where K₆ gathers the collider term of
+    /// its members, fᵢ = mᵢ Σᵦ Aᵢᵦ vᵢ with vᵢ = V + ω × rᵢ ([`ViscousTerms::wall_drag`],
+    /// friction × the member's own η): the same drag a fluid
     /// particle feels, summed over the body as force and torque. M₆ − dt K₆ is symmetric
     /// positive definite, so a frozen body on a collider sticks (as a frozen fluid particle
     /// would) however stiff it is. Expects velocities already rigid ([`Self::project`]).
@@ -269,10 +269,9 @@ impl RigidClusters {
                         let b = b as usize;
                         let friction = terms.friction[boundary.collider[b] as usize];
                         let offset = fluid.wall_offset(xi, boundary.position[b]);
-                        let w = f64::from(terms.wall_weight(kernel, i, offset, boundary.volume[b], friction));
+                        let w = terms.wall_weight(kernel, i, offset, boundary.volume[b], friction);
                         if w != 0.0 {
-                            let x = offset.as_dvec3();
-                            drag += w * outer(x, x);
+                            drag += terms.wall_drag(w, offset).as_dmat3();
                         }
                     }
                     if drag == DMat3::ZERO {

@@ -15,6 +15,10 @@ pub struct Scratch {
     pub pressure: Vec<f32>,
     /// Strain rate γ̇ = sqrt(½ D:D), 1/s (non-Newtonian scenes only).
     pub strain_rate: Vec<f32>,
+    /// Local rotation rate ½ ∇×v of each particle, rad/s (the `Strain` viscous operator).
+    pub rotation: Vec<glam::Vec3>,
+    /// Rigid or held particles: the rows the viscosity solve takes as given.
+    pub fixed_rows: Vec<bool>,
     /// Dynamic viscosity, Pa·s.
     pub viscosity: Vec<f32>,
     /// Acceleration from every explicit force, m/s².

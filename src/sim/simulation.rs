@@ -6,7 +6,7 @@ use glam::Vec3;
 use rayon::prelude::*;
 
 use crate::mesh::{Primitive, TriMesh};
-use crate::scene::{HeatSolver, PressureSolver, RigidMode, Scene, ViscositySolver};
+use crate::scene::{HeatSolver, PressureSolver, RigidMode, Scene, ViscositySolver, ViscousOperator};
 
 use super::SimError;
 use super::heat::{self, HeatTerms};
@@ -86,6 +86,11 @@ pub struct Settings {
     pub rigid_creep_fraction: f64,
     /// Viscosity solver as asked for.
     pub viscosity: ViscositySolver,
+    /// Discretisation of the viscous term.
+    pub viscous_operator: ViscousOperator,
+    /// Response of the pair Laplacian on the rest lattice
+    /// ([`Kernel::pair_laplacian_lattice_response`]).
+    pub lattice_response: f32,
     /// Implicit viscosity: relative CG tolerance.
     pub viscosity_tolerance: f64,
     /// Implicit viscosity: CG iteration cap.
@@ -140,6 +145,8 @@ pub struct Simulation {
     particles: Particles,
     rest_density: Vec<f32>,
     source_power_density: Vec<f64>,
+    /// Particles whose velocity the caller prescribes ([`Simulation::hold`]; empty: none).
+    held: Vec<bool>,
     boundary: Boundary,
     boundary_grid: SpatialGrid,
     colliders: Vec<ColliderState>,
@@ -308,6 +315,8 @@ impl Simulation {
             rigid: scene.solver.rigid,
             rigid_creep_fraction: scene.solver.rigid_creep_fraction,
             viscosity: scene.solver.viscosity,
+            viscous_operator: scene.solver.viscous_operator,
+            lattice_response: kernel.pair_laplacian_lattice_response(particle_spacing, viscosity::PAIR_REGULARISATION * particle_spacing * particle_spacing),
             viscosity_tolerance: scene.solver.viscosity_tolerance,
             viscosity_max_iterations: scene.solver.viscosity_max_iterations,
         };
@@ -334,6 +343,7 @@ impl Simulation {
             particles,
             rest_density,
             source_power_density,
+            held: Vec::new(),
             boundary,
             boundary_grid,
             colliders,
@@ -473,6 +483,19 @@ impl Simulation {
         }
     }
 
+    /// Holds the particles with `held[i]` (in the current particle order; empty releases all):
+    /// their velocity is the caller's. Forces do not change it and the implicit viscosity solve
+    /// takes it as given, like a moving wall, so walls made of particles (REFERENCES.md V1, V2,
+    /// V4) stay no-slip however long the step. The pressure solves may still change it: reset
+    /// it after each step ([`Simulation::advance_frame_with`]).
+    pub fn hold(&mut self, held: Vec<bool>) -> Result<(), SimError> {
+        if !held.is_empty() && held.len() != self.particles.len() {
+            return Err(SimError::HoldLength { flags: held.len(), particles: self.particles.len() });
+        }
+        self.held = held;
+        Ok(())
+    }
+
     /// Simulates up to the next frame time, landing on it exactly; returns that frame's stats.
     pub fn advance_frame(&mut self) -> Result<&FrameStats, SimError> {
         self.advance_frame_with(&mut |_| Ok(()))
@@ -569,7 +592,7 @@ impl Simulation {
         if dfsph {
             self.correct_divergence();
         }
-        if self.settings.non_newtonian {
+        if self.settings.non_newtonian || (motion && self.settings.viscous_operator == ViscousOperator::Strain) {
             self.update_viscosity();
         }
         if motion && self.settings.rigid == RigidMode::Auto {
@@ -590,7 +613,7 @@ impl Simulation {
     /// along the Morton curve every [`REORDER_INTERVAL`] steps (with every per-particle array
     /// that outlives a step). Without motion the lists never change and are built once.
     fn update_neighbours(&mut self) {
-        let Self { settings, particles, rest_density, source_power_density, boundary, boundary_grid, scratch, neighbourhood, clock, .. } = self;
+        let Self { settings, particles, rest_density, source_power_density, held, boundary, boundary_grid, scratch, neighbourhood, clock, .. } = self;
         let support_radius = settings.kernel.support_radius();
         Self::timed(&mut self.run_times, Stage::Neighbours, || {
             if settings.motion && clock.steps % REORDER_INTERVAL == 0 {
@@ -598,6 +621,9 @@ impl Simulation {
                 particles.permute(&order);
                 let permute_f32 = |values: &mut Vec<f32>| *values = order.iter().map(|&old| values[old as usize]).collect();
                 permute_f32(rest_density);
+                if !held.is_empty() {
+                    *held = order.iter().map(|&old| held[old as usize]).collect();
+                }
                 if !settings.non_newtonian {
                     permute_f32(&mut scratch.viscosity);
                 }
@@ -636,14 +662,18 @@ impl Simulation {
         });
     }
 
-    /// Stages 4–5 (non-Newtonian scenes): the corrected strain rate, then the GNF viscosity
-    /// η(γ̇, J(T)) of every particle ([`viscosity`]).
+    /// Stages 4–5 (non-Newtonian scenes, and the `Strain` operator's rotation rates): the
+    /// corrected strain rate and rotation rate, then the GNF viscosity η(γ̇, J(T)) of every
+    /// particle ([`viscosity`]).
     fn update_viscosity(&mut self) {
         let (fluid, walls) = views(&self.particles.position, &self.particles.mass, &self.rest_density, &self.neighbourhood, &self.boundary, &self.settings.kernel, &self.settings.periodicity);
         let (particles, scratch, settings, materials) = (&self.particles, &mut self.scratch, &self.settings, &self.materials);
         Self::timed(&mut self.run_times, Stage::StrainRate, || {
-            viscosity::compute_strain_rate(fluid, walls, &particles.velocity, &scratch.density, &mut scratch.strain_rate)
+            viscosity::compute_strain_rate(fluid, walls, &particles.velocity, &scratch.density, &mut scratch.strain_rate, &mut scratch.rotation)
         });
+        if !settings.non_newtonian {
+            return;
+        }
         Self::timed(&mut self.run_times, Stage::Rheology, || {
             viscosity::update_viscosity(
                 &scratch.strain_rate,
@@ -686,7 +716,7 @@ impl Simulation {
     }
 
     /// Stage 7: the explicit accelerations — gravity, the WCSPH pressure force (Tait equation of
-    /// state, [`pressure`]) and the Weiler viscous force at the current velocities
+    /// state, [`pressure`]) and the viscous force at the current velocities
     /// ([`viscosity::viscous_acceleration`]) — and the step limits they set. Returns whether
     /// the viscosity is integrated implicitly this step; if not, the viscous force is added to
     /// the acceleration.
@@ -701,10 +731,13 @@ impl Simulation {
             });
         }
         let terms = ViscousTerms {
+            operator: settings.viscous_operator,
             density: &scratch.density,
             viscosity: &scratch.viscosity,
+            rotation: &scratch.rotation,
             friction: &self.collider_friction,
             smoothing_length_squared: settings.particle_spacing * settings.particle_spacing,
+            lattice_response: settings.lattice_response,
             rigid: &scratch.rigid.rigid,
         };
         let (max_acceleration, max_total_acceleration, max_weight) = Self::timed(times, Stage::Forces, || {
@@ -752,6 +785,9 @@ impl Simulation {
         if !implicit {
             scratch.acceleration.par_iter_mut().zip(scratch.explicit_viscous.par_iter()).for_each(|(a, v)| *a += *v);
         }
+        for (a, _) in scratch.acceleration.iter_mut().zip(&self.held).filter(|(_, h)| **h) {
+            *a = Vec3::ZERO;
+        }
         implicit
     }
 
@@ -773,6 +809,7 @@ impl Simulation {
             surface_transfer: heat_settings.surface_transfer,
             source_power_density: &self.source_power_density,
             smoothing_length_squared: self.settings.particle_spacing * self.settings.particle_spacing,
+            lattice_response: self.settings.lattice_response,
             area_calibration: heat_settings.area_calibration,
         };
         let (temperature, particle_spacing) = (&self.particles.temperature, self.settings.particle_spacing);
@@ -800,7 +837,7 @@ impl Simulation {
     /// 1. v* = v + dt a (the explicit accelerations of stage 7);
     /// 2. rigid clusters take the rigid motion of their momentum (Carlson et al. 2004), then
     ///    feel the collider friction implicitly as bodies;
-    /// 3. implicit viscosity: v′ = (I − dt A)⁻¹ v* on the fluid rows (Weiler et al. 2018);
+    /// 3. implicit viscosity: v′ = (I − dt A)⁻¹ (v* + dt s) on the fluid rows (Weiler et al. 2018);
     /// 4. DFSPH: the constant-density solve on v′ (Bender & Koschier 2017, Algorithm 3), which
     ///    projects the rigid clusters after every iteration;
     /// 5. x += dt v, and the containment safety net.
@@ -814,6 +851,7 @@ impl Simulation {
             particles,
             rest_density,
             source_power_density,
+            held,
             boundary,
             colliders,
             collider_friction,
@@ -840,6 +878,7 @@ impl Simulation {
             saved_temperature,
             density,
             viscosity,
+            rotation,
             pressure,
             acceleration,
             viscous_acceleration,
@@ -847,20 +886,32 @@ impl Simulation {
             viscosity_solver,
             dfsph: dfsph_scratch,
             rigid,
+            fixed_rows,
             heat_rate,
             external_power,
             heat_solver,
             ..
         } = scratch;
+        // Rows the viscosity solve takes as given: rigid particles and held ones.
+        let fixed: &[bool] = if held.is_empty() {
+            &rigid.rigid
+        } else {
+            fixed_rows.clear();
+            fixed_rows.extend((0..held.len()).map(|i| held[i] || rigid.rigid.get(i).copied().unwrap_or(false)));
+            fixed_rows
+        };
         // The solves see the start-of-step positions.
         let (fluid, walls) = views(saved_position, &particles.mass, rest_density, neighbourhood, boundary, &settings.kernel, &settings.periodicity);
         let rigid_motion = motion && rigid.cluster_count() > 0;
         let terms = ViscousTerms {
+            operator: settings.viscous_operator,
             density,
             viscosity,
+            rotation,
             friction: collider_friction,
             smoothing_length_squared: settings.particle_spacing * settings.particle_spacing,
-            rigid: &rigid.rigid,
+            lattice_response: settings.lattice_response,
+            rigid: fixed,
         };
         let viscosity_control = |step: f32| SolveControl { dt: step, tolerance: settings.viscosity_tolerance, max_iterations: settings.viscosity_max_iterations };
         let mut retries = 0;
@@ -914,6 +965,7 @@ impl Simulation {
                         surface_transfer: heat_settings.surface_transfer,
                         source_power_density,
                         smoothing_length_squared: settings.particle_spacing * settings.particle_spacing,
+                        lattice_response: settings.lattice_response,
                         area_calibration: heat_settings.area_calibration,
                     };
                     let thermal_dt = dt * heat_settings.time_scale;

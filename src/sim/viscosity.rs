@@ -1,17 +1,31 @@
 //! Strain rate, the GNF viscosity of every particle, and the viscous acceleration.
 //!
-//! The viscous term is the per-pair form of Weiler et al. 2018 ("A physically consistent
-//! implicit viscosity solver for SPH fluids", eq. 10) with dynamic viscosities and a per-pair
-//! harmonic mean: central (it conserves linear and angular momentum) and zero under rigid
-//! rotation, since (vᵢ − vⱼ)·(xᵢ − xⱼ) = 0 for v = ω × x. The harmonic mean is the one that keeps
-//! the shear stress continuous across a viscosity jump (layers in series, like the conductivity
-//! of Cleary & Monaghan 1999), so a runny layer on a frozen core slides with its own viscosity.
+//! Two discretisations of the viscous term ∇·(η (∇v + ∇vᵀ))/ρ ([`ViscousOperator`]), both per
+//! pair with a harmonic mean of η: the one that keeps the shear stress continuous across a
+//! viscosity jump (layers in series, like the conductivity of Cleary & Monaghan 1999), so a
+//! runny layer on a frozen core slides with its own viscosity.
+//!
+//! - `Strain` (default): the pair Laplacian of Morris et al. 1997 (eq. 30) applied to each
+//!   neighbour's velocity relative to the pair's local rotation, vⱼ − vᵢ − ω̄ᵢⱼ × (xⱼ − xᵢ),
+//!   with ωᵢ = ½ ∇×v from the corrected velocity gradient. By a Taylor expansion the rotation
+//!   term adds ½ ∇×∇×v to the Laplacian's Δv, so at twice the Laplacian's weight the operator
+//!   discretises Δv + ∇(∇·v) = ∇·(∇v + ∇vᵀ); it involves only second moments of the neighbourhood, which a cubic lattice
+//!   has isotropic, and is normalised by the lattice response
+//!   ([`Kernel::pair_laplacian_lattice_response`]). It vanishes under rigid rotation wherever
+//!   the corrected gradient is exact and conserves linear momentum exactly (pair terms are
+//!   antisymmetric); its pair forces are not central, so angular momentum is conserved to the
+//!   order of the discretisation.
+//! - `Weiler`: Weiler et al. 2018 (eq. 10), central pair forces along xᵢⱼ: angular momentum to
+//!   round-off, but only the longitudinal part of vᵢⱼ couples, so with a support of 2 spacings
+//!   the nearest lattice neighbours carry no shear along their axis: it transmits shear along
+//!   the lattice axes at 0.57 ν and along the body diagonals at 1.19 ν.
 
 use glam::{Mat3, Vec3};
 use rayon::prelude::*;
 
 use super::kernel::Kernel;
 use super::material::Material;
+use crate::scene::ViscousOperator;
 use super::view::{BoundaryView, FluidView};
 
 /// 2(d + 2) for d = 3 (Weiler et al. 2018, eq. 10).
@@ -20,24 +34,27 @@ pub const LAPLACIAN_FACTOR: f32 = 10.0;
 /// Regularisation of 1/|x|² in the pair terms, as a fraction of smoothing_length².
 pub const PAIR_REGULARISATION: f32 = 0.01;
 
-/// Strain rate γ̇ᵢ = sqrt(½ D:D) with D = ∇v + ∇vᵀ, from the kernel-gradient-corrected estimate
-/// ∇vᵢ = [Σⱼ Vⱼ (vⱼ − vᵢ) ⊗ ∇W] Lᵢ, Lᵢ = [Σⱼ Vⱼ (xⱼ − xᵢ) ⊗ ∇W]⁻¹ (Bonet & Lok 1999), which
-/// is exact for linear velocity fields. Boundary particles count as fluid at rest. Where the
+/// Strain rate γ̇ᵢ = sqrt(½ D:D) with D = ∇v + ∇vᵀ, and the local rotation rate ωᵢ = ½ ∇×v,
+/// from the kernel-gradient-corrected estimate ∇vᵢ = [Σⱼ Vⱼ (vⱼ − vᵢ) ⊗ ∇W] Lᵢ,
+/// Lᵢ = [Σⱼ Vⱼ (xⱼ − xᵢ) ⊗ ∇W]⁻¹ (Bonet & Lok 1999), which is exact for linear velocity fields
+/// (so ωᵢ is exact under rigid rotation). Boundary particles count as fluid at rest. Where the
 /// correction matrix is near-singular (a particle with few neighbours) the uncorrected estimate
 /// is used.
 ///
 /// Reads fluid positions, masses, neighbours, `velocity`, `density`, boundary positions and
-/// volumes; writes `strain_rate` (1/s).
+/// volumes; writes `strain_rate` (1/s) and `rotation` (rad/s).
 pub fn compute_strain_rate(
     fluid: FluidView<'_>,
     boundary: BoundaryView<'_>,
     velocity: &[Vec3],
     density: &[f32],
     strain_rate: &mut Vec<f32>,
+    rotation: &mut Vec<Vec3>,
 ) {
     strain_rate.resize(fluid.len(), 0.0);
+    rotation.resize(fluid.len(), Vec3::ZERO);
     let kernel = fluid.kernel;
-    strain_rate.par_iter_mut().enumerate().for_each(|(i, rate)| {
+    strain_rate.par_iter_mut().zip(rotation.par_iter_mut()).enumerate().for_each(|(i, (rate, spin))| {
         let xi = fluid.position[i];
         let vi = velocity[i];
         let mut gradient = Mat3::ZERO;
@@ -64,6 +81,9 @@ pub fn compute_strain_rate(
         let deformation = gradient + gradient.transpose();
         let dd = deformation.x_axis.length_squared() + deformation.y_axis.length_squared() + deformation.z_axis.length_squared();
         *rate = (0.5 * dd).sqrt();
+        // gradient.col(c)[r] = ∂v_r/∂x_c; ∇×v = (∂v_z/∂y − ∂v_y/∂z, ∂v_x/∂z − ∂v_z/∂x, ∂v_y/∂x − ∂v_x/∂y).
+        let g = |r: usize, c: usize| gradient.col(c)[r];
+        *spin = 0.5 * Vec3::new(g(2, 1) - g(1, 2), g(0, 2) - g(2, 0), g(1, 0) - g(0, 1));
     });
 }
 
@@ -104,14 +124,22 @@ pub fn pair_mean(a: f32, b: f32) -> f32 {
 /// Inputs of the viscous operator that stay fixed during a step.
 #[derive(Clone, Copy)]
 pub struct ViscousTerms<'a> {
+    /// The discretisation.
+    pub operator: ViscousOperator,
     /// SPH density, kg/m³.
     pub density: &'a [f32],
     /// Dynamic viscosity, Pa·s, lagged from the start of the step.
     pub viscosity: &'a [f32],
+    /// Local rotation rate ½ ∇×v of each particle, rad/s, lagged from the start of the step
+    /// ([`compute_strain_rate`]; `Strain` only, empty: none).
+    pub rotation: &'a [Vec3],
     /// Friction of each collider: the fraction of a particle's own viscosity felt against it.
     pub friction: &'a [f32],
     /// smoothing_length² (= particle_spacing²), m².
     pub smoothing_length_squared: f32,
+    /// `Strain`: the lattice response c of the pair Laplacian
+    /// ([`Kernel::pair_laplacian_lattice_response`]).
+    pub lattice_response: f32,
     /// Whether each particle moves rigidly this step (empty: none). Pairs of two rigid
     /// particles carry no viscous force: their relative motion is removed by the projection.
     pub rigid: &'a [bool],
@@ -124,31 +152,75 @@ impl ViscousTerms<'_> {
         !self.rigid.is_empty() && self.rigid[i]
     }
 
-    /// The collider weight wᵢᵦ ≤ 0 of the Weiler operator, (A v)ᵢ ∋ wᵢᵦ (vᵢ·xᵢᵦ) xᵢᵦ for a
-    /// collider particle at `offset` = xᵢ − xᵦ of `volume` Vᵦ on a collider of `friction`:
-    /// wᵢᵦ = 10/ρᵢ · Vᵦ · friction · ηᵢ · W′(r)/(r (r² + ε)).
-    #[inline]
-    pub fn wall_weight(&self, kernel: &Kernel, i: usize, offset: Vec3, volume: f32, friction: f32) -> f32 {
-        let distance_squared = offset.length_squared();
-        let distance = distance_squared.sqrt();
-        if friction == 0.0 || distance <= 0.0 {
-            return 0.0;
-        }
-        let regularisation = PAIR_REGULARISATION * self.smoothing_length_squared;
-        LAPLACIAN_FACTOR / self.density[i] * self.viscosity[i] * volume * friction * kernel.derivative(distance)
-            / distance
-            / (distance_squared + regularisation)
-    }
-
     /// Whether the pair (i, j) is inside one rigid region (or two touching ones).
     #[inline]
     pub fn both_rigid(&self, i: usize, j: usize) -> bool {
         !self.rigid.is_empty() && self.rigid[i] && self.rigid[j]
     }
+
+    /// Local rotation rate of particle `i`, rad/s.
+    #[inline]
+    pub fn rotation_of(&self, i: usize) -> Vec3 {
+        self.rotation.get(i).copied().unwrap_or(Vec3::ZERO)
+    }
+
+    /// The pair weight of the operator for a neighbour at `offset` = xᵢ − xⱼ of volume Vⱼ with
+    /// the pair viscosity `eta` (Pa·s), seen from particle `i`:
+    /// - `Strain`: kᵢⱼ = 4/(c ρᵢ) · Vⱼ η · F(r) ≥ 0, F = −r W′(r)/(r² + ε), with
+    ///   aᵢ ∋ kᵢⱼ (vⱼ − vᵢ − ω̄ᵢⱼ × (xⱼ − xᵢ)) (the 4/c makes the sum ∇·(η(∇v + ∇vᵀ))/ρ);
+    /// - `Weiler`: wᵢⱼ = 10/ρᵢ · Vⱼ η · W′(r)/(r (r² + ε)) ≤ 0, with aᵢ ∋ wᵢⱼ ((vᵢ − vⱼ)·xᵢⱼ) xᵢⱼ.
+    #[inline]
+    pub fn pair_weight(&self, kernel: &Kernel, i: usize, offset: Vec3, volume: f32, eta: f32) -> f32 {
+        let distance_squared = offset.length_squared();
+        let distance = distance_squared.sqrt();
+        if distance <= 0.0 || eta == 0.0 {
+            return 0.0;
+        }
+        let regularisation = PAIR_REGULARISATION * self.smoothing_length_squared;
+        let slope = kernel.derivative(distance);
+        match self.operator {
+            ViscousOperator::Strain => {
+                -4.0 / (self.lattice_response * self.density[i]) * volume * eta * slope * distance / (distance_squared + regularisation)
+            }
+            ViscousOperator::Weiler => LAPLACIAN_FACTOR / self.density[i] * volume * eta * slope / distance / (distance_squared + regularisation),
+        }
+    }
+
+    /// The collider weight of particle `i` for a collider particle at `offset` = xᵢ − xᵦ of
+    /// `volume` Vᵦ on a collider of `friction`: [`Self::pair_weight`] with friction × ηᵢ, the
+    /// collider at rest.
+    #[inline]
+    pub fn wall_weight(&self, kernel: &Kernel, i: usize, offset: Vec3, volume: f32, friction: f32) -> f32 {
+        if friction == 0.0 {
+            return 0.0;
+        }
+        self.pair_weight(kernel, i, offset, volume, friction * self.viscosity[i])
+    }
+
+    /// The drag matrix Aᵢᵦ of a collider particle (aᵢ ∋ Aᵢᵦ vᵢ, negative semi-definite) for
+    /// the weight `weight` = [`Self::wall_weight`] at `offset`: −k I for `Strain`, w xᵢᵦ xᵢᵦᵀ
+    /// for `Weiler`.
+    #[inline]
+    pub fn wall_drag(&self, weight: f32, offset: Vec3) -> Mat3 {
+        match self.operator {
+            ViscousOperator::Strain => Mat3::from_diagonal(Vec3::splat(-weight)),
+            ViscousOperator::Weiler => outer(weight * offset, offset),
+        }
+    }
+
+    /// The diagonal weight of a pair weight (1/s): explicit Euler is free of overshoot for
+    /// dt Σ ≤ 1.
+    #[inline]
+    pub fn diagonal_of(&self, weight: f32, offset: Vec3) -> f32 {
+        match self.operator {
+            ViscousOperator::Strain => weight,
+            ViscousOperator::Weiler => -weight * offset.length_squared(),
+        }
+    }
 }
 
-/// Viscous acceleration of particle `i` for velocity field `velocity` (Weiler et al. 2018,
-/// eq. 10; colliders at rest with viscosity friction × ηᵢ), m/s², and the particle's
+/// Viscous acceleration of particle `i` for velocity field `velocity` ([`ViscousTerms`]'s
+/// operator; colliders at rest with viscosity friction × ηᵢ), m/s², and the particle's
 /// diagonal weight Σ wᵢⱼ (1/s): explicit Euler is free of overshoot for dt Σ wᵢⱼ ≤ 1.
 #[inline]
 pub fn viscous_acceleration(
@@ -159,11 +231,10 @@ pub fn viscous_acceleration(
     velocity: &[Vec3],
 ) -> (Vec3, f32) {
     let kernel = fluid.kernel;
-    let regularisation = PAIR_REGULARISATION * terms.smoothing_length_squared;
     let xi = fluid.position[i];
     let vi = velocity[i];
     let eta_i = terms.viscosity[i];
-    let scale = LAPLACIAN_FACTOR / terms.density[i];
+    let spin_i = terms.rotation_of(i);
     let mut acceleration = Vec3::ZERO;
     let mut weight = 0.0f32;
     for &j in fluid.neighbours.of(i) {
@@ -172,26 +243,23 @@ pub fn viscous_acceleration(
             continue;
         }
         let offset = fluid.offset(xi, j);
-        let distance_squared = offset.length_squared();
-        let distance = distance_squared.sqrt();
         let eta = pair_mean(eta_i, terms.viscosity[j]);
-        let coefficient = scale * fluid.mass[j] / terms.density[j] * eta / (distance_squared + regularisation);
-        let slope = fluid.kernel.derivative(distance);
-        acceleration += coefficient * (vi - velocity[j]).dot(offset) * kernel.gradient(offset, distance);
-        weight -= coefficient * slope * distance;
+        let w = terms.pair_weight(kernel, i, offset, fluid.mass[j] / terms.density[j], eta);
+        acceleration += match terms.operator {
+            ViscousOperator::Strain => w * (velocity[j] - vi + (0.5 * (spin_i + terms.rotation_of(j))).cross(offset)),
+            ViscousOperator::Weiler => w * (vi - velocity[j]).dot(offset) * offset,
+        };
+        weight += terms.diagonal_of(w, offset);
     }
     for &b in boundary.neighbours.of(i) {
         let b = b as usize;
-        let friction = terms.friction[boundary.collider[b] as usize];
-        if friction == 0.0 {
+        let offset = fluid.wall_offset(xi, boundary.position[b]);
+        let w = terms.wall_weight(kernel, i, offset, boundary.volume[b], terms.friction[boundary.collider[b] as usize]);
+        if w == 0.0 {
             continue;
         }
-        let offset = fluid.wall_offset(xi, boundary.position[b]);
-        let distance_squared = offset.length_squared();
-        let distance = distance_squared.sqrt();
-        let coefficient = scale * boundary.volume[b] * friction * eta_i / (distance_squared + regularisation);
-        acceleration += coefficient * vi.dot(offset) * kernel.gradient(offset, distance);
-        weight -= coefficient * kernel.derivative(distance) * distance;
+        acceleration += terms.wall_drag(w, offset) * vi;
+        weight += terms.diagonal_of(w, offset);
     }
     (acceleration, weight)
 }

@@ -10,7 +10,7 @@ use glam::Vec3;
 
 use super::exact::{self, HalfSpace};
 use super::{CaseResult, ErrorNorms, Metric, Runner, ValidateError, Variant, parse_scene};
-use crate::scene::Scene;
+use crate::scene::{Scene, ViscousOperator};
 use crate::sim::{SimError, Simulation};
 
 /// Thermal diffusivity of the test material, m²/s.
@@ -183,11 +183,14 @@ impl Case {
                 vec![Variant::HEAT_EXPLICIT, Variant::HEAT_IMPLICIT, Variant::HEAT_IMPLICIT_LONG]
             }
             Case::V2Rheometer => vec![Variant::NONE],
-            Case::V1Poiseuille | Case::V2Couette => vec![Variant::DFSPH_EXPLICIT, Variant::DFSPH_IMPLICIT],
-            Case::V4Bingham => vec![Variant::DFSPH_IMPLICIT],
+            Case::V1Poiseuille | Case::V2Couette => vec![Variant::DFSPH_EXPLICIT, Variant::DFSPH_IMPLICIT, Variant::DFSPH_EXPLICIT_WEILER],
+            Case::V4Bingham => vec![Variant::DFSPH_IMPLICIT, Variant::DFSPH_IMPLICIT_WEILER],
             Case::DiffusionRate => vec![Variant::NONE],
-            Case::V10Rest | Case::Momentum | Case::AngularMomentum | Case::Galilean => {
+            Case::V10Rest | Case::Momentum | Case::Galilean => {
                 vec![Variant::WCSPH_EXPLICIT, Variant::WCSPH_IMPLICIT, Variant::DFSPH_EXPLICIT, Variant::DFSPH_IMPLICIT]
+            }
+            Case::AngularMomentum => {
+                vec![Variant::WCSPH_EXPLICIT, Variant::WCSPH_IMPLICIT, Variant::DFSPH_EXPLICIT, Variant::DFSPH_IMPLICIT, Variant::DFSPH_EXPLICIT_WEILER]
             }
             Case::RigidRotation => vec![Variant::WCSPH_IMPLICIT, Variant::DFSPH_IMPLICIT],
         }
@@ -205,7 +208,7 @@ impl Case {
             Case::V1Poiseuille => (0.15, "held walls at rest act from the first wall layer, half a spacing outside the plate (first order), compared from t = 0.0225 s when u is 18 % of u_max"),
             Case::V2Couette => (0.15, "as V1: held walls, first order"),
             Case::V4Bingham => (0.25, "the regularised GNF profile differs from Bingham by O(1/J) near the plug edge; held walls, first order"),
-            Case::DiffusionRate => (0.02, "a sine wave of 16 spacings is differenced to within 1.5 % by any consistent operator (4 sin²(k dx/2)/(k dx)² = 0.987)"),
+            Case::DiffusionRate => (0.03, "second order in k·dx: at 16 spacings per wavelength a consistent three-point difference gives 4 sin²(k dx/2)/(k dx)² = 0.987 (heat measured 0.987), and the strain operator's rotation term, from the corrected gradient, lags its Laplacian part (measured 1.025, 1.012, 1.006 at 16, 24, 32 spacings)"),
             Case::V2Rheometer => (1e-3, "the corrected gradient is exact for a linear field; f32 positions and velocities"),
             Case::V10Rest => (0.35, "WCSPH: the interior pressure gradient is too steep by 30–33 % at 4 mm (10 layers), 13–14 % at 2.9 mm and 10 % at 2 mm (measured): the symmetric SPH gradient with a support of 2 spacings under-counts a linear field near the clamped surface"),
             Case::Momentum => (1e-5, "f32 round-off, as tests/conservation.rs"),
@@ -219,10 +222,12 @@ impl Case {
     /// The bound that applies to `variant`'s series: the case's bound, except for the implicit
     /// heat series at a fixed long step on cases with discretisation error, which are a
     /// time-step study (backward Euler's first-order time error on top of the spatial error):
-    /// reported, not asserted (infinite bound). Their exactness checks (maximum principle,
-    /// conservation) keep the bound.
+    /// reported, not asserted (infinite bound); so are the flow cases on the Weiler operator,
+    /// kept as a comparison with the default (its lattice anisotropy is a property of the
+    /// method). Their exactness checks (maximum principle, conservation) keep the bound.
     pub fn bound_for(self, variant: Variant) -> f64 {
-        if variant.heat_step.is_some() && !self.is_exactness_check() { f64::INFINITY } else { self.bound().0 }
+        let comparison = variant.heat_step.is_some() || variant.operator == Some(ViscousOperator::Weiler);
+        if comparison && !self.is_exactness_check() { f64::INFINITY } else { self.bound().0 }
     }
 
     /// Runs the case for `variant` at resolution `level` (an index into [`Case::spacings`]).
@@ -721,9 +726,10 @@ struct Channel<'a> {
 type ChannelRun = (Runner, Vec<Option<f32>>, Vec<Vec3>);
 
 /// A plane channel between walls at y = 0 and y = `gap`, periodic in x and z through
-/// `[domain]` (6 spacings each). Three layers of particles beyond each wall are held at the
-/// wall's velocity after every step (the bottom at rest, the top at `top_speed` along x,
-/// translating with it): the fixed boundary particles of Morris et al. 1997. Returns the
+/// `[domain]` (6 spacings each). Three layers of particles beyond each wall are held
+/// ([`Simulation::hold`]) and reset to the wall's velocity after every step (the bottom at
+/// rest, the top at `top_speed` along x, translating with it): the fixed boundary particles of
+/// Morris et al. 1997. Returns the
 /// runner, each particle's wall velocity by id (`None` for fluid) and start positions by id.
 fn channel(case: Case, variant: Variant, spec: Channel<'_>) -> Result<ChannelRun, ValidateError> {
     let Channel { spacing, gap, material, body_force, fps, frames } = spec;
@@ -754,10 +760,12 @@ primitive = {{ box = {{ min = [0.0, {lo}, 0.0], max = [{width}, {hi}, {width}] }
         lo = -wall,
         hi = gap + wall
     );
-    let run = Runner::new(case.name(), parse_scene(case.name(), &text)?, variant)?;
+    let mut run = Runner::new(case.name(), parse_scene(case.name(), &text)?, variant)?;
     let p = run.sim.particles();
-    let wall_speed = p.position.iter().map(|x| if f64::from(x.y) < 0.0 { Some(0.0f32) } else if f64::from(x.y) > gap { Some(f32::NAN) } else { None }).collect();
+    let wall_speed: Vec<Option<f32>> = p.position.iter().map(|x| if f64::from(x.y) < 0.0 { Some(0.0f32) } else if f64::from(x.y) > gap { Some(f32::NAN) } else { None }).collect();
     let start = p.position.clone();
+    let held = p.id.iter().map(|&id| wall_speed[id as usize].is_some()).collect();
+    run.sim.hold(held).map_err(|source| ValidateError::Sim { case: case.name(), source })?;
     Ok((run, wall_speed, start))
 }
 
@@ -825,11 +833,13 @@ fn diffusion_rate(case: Case, variant: Variant, level: usize, spacing: f64) -> R
     let wavenumber = 2.0 * std::f64::consts::PI / wavelength;
     let width = 6.0 * spacing;
     let mut results = Vec::new();
-    for heat in [false, true] {
+    // The viscous wave on both operators (Weiler as a comparison, not asserted), then heat.
+    for (heat, operator) in [(false, ViscousOperator::Strain), (false, ViscousOperator::Weiler), (true, ViscousOperator::Strain)] {
         let (solver, thermal) = if heat {
-            ("motion = false\nheat = \"explicit\"", "[thermal]\nsurface_transfer = 0.0\n")
+            ("motion = false\nheat = \"explicit\"".to_owned(), "[thermal]\nsurface_transfer = 0.0\n")
         } else {
-            ("pressure = \"wcsph\"\nviscosity = \"explicit\"\nsound_speed = 0.01", "")
+            let name = if operator == ViscousOperator::Weiler { "weiler" } else { "strain" };
+            (format!("pressure = \"wcsph\"\nviscosity = \"explicit\"\nsound_speed = 0.01\nviscous_operator = \"{name}\""), "")
         };
         let text = format!(
             r#"
@@ -889,8 +899,12 @@ temperature = {{ uniform = 20.0 }}
             .collect();
         let ratio = pairs.iter().map(|(m, e)| m * e).sum::<f64>() / pairs.iter().map(|(_, e)| e * e).sum::<f64>();
         let metrics = vec![Metric::against("measured rate / exact rate (least squares)", ratio, 1.0)];
-        let series = if heat { "heat wave".to_owned() } else { "viscous shear wave".to_owned() };
-        results.push(run.result(series, level, spacing, ErrorNorms::scalar((ratio - 1.0).abs()), case.bound_for(variant), metrics));
+        let (series, bound) = match (heat, operator) {
+            (true, _) => ("heat wave", case.bound_for(variant)),
+            (false, ViscousOperator::Strain) => ("viscous shear wave", case.bound_for(variant)),
+            (false, ViscousOperator::Weiler) => ("viscous shear wave weiler", f64::INFINITY),
+        };
+        results.push(run.result(series.to_owned(), level, spacing, ErrorNorms::scalar((ratio - 1.0).abs()), bound, metrics));
     }
     Ok(results)
 }

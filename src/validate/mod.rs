@@ -21,7 +21,7 @@ pub mod stress;
 use std::path::PathBuf;
 use std::time::Instant;
 
-use crate::scene::{HeatSolver, PressureSolver, Scene, SceneError, SceneSource, ViscositySolver};
+use crate::scene::{HeatSolver, PressureSolver, Scene, SceneError, SceneSource, ViscositySolver, ViscousOperator};
 use crate::sim::{SimError, Simulation};
 
 pub use cases::Case;
@@ -78,31 +78,37 @@ pub struct Variant {
     /// `solver.max_dt` as a multiple of particle_spacing² / α of the heat cases' test material
     /// (the implicit heat series: its step is then this, not the explicit limit).
     pub heat_step: Option<f64>,
+    /// `solver.viscous_operator`.
+    pub operator: Option<ViscousOperator>,
 }
 
 impl Variant {
     /// Explicit heat, particles frozen (pressure and viscosity do not run).
-    pub const HEAT_EXPLICIT: Variant = Variant { pressure: None, viscosity: None, heat: Some(HeatSolver::Explicit), heat_step: None };
+    pub const HEAT_EXPLICIT: Variant = Variant { pressure: None, viscosity: None, heat: Some(HeatSolver::Explicit), heat_step: None, operator: None };
     /// Implicit heat at dt = 0.5 spacing²/α: 1.6 times the measured explicit stability edge
     /// (0.307 spacing²/α with the Wendland kernel) and 3.7 times the explicit step.
-    pub const HEAT_IMPLICIT: Variant = Variant { pressure: None, viscosity: None, heat: Some(HeatSolver::Implicit), heat_step: Some(0.5) };
+    pub const HEAT_IMPLICIT: Variant = Variant { pressure: None, viscosity: None, heat: Some(HeatSolver::Implicit), heat_step: Some(0.5), operator: None };
     /// Implicit heat at dt = 2 spacing²/α, 15 times the explicit step.
-    pub const HEAT_IMPLICIT_LONG: Variant = Variant { pressure: None, viscosity: None, heat: Some(HeatSolver::Implicit), heat_step: Some(2.0) };
+    pub const HEAT_IMPLICIT_LONG: Variant = Variant { pressure: None, viscosity: None, heat: Some(HeatSolver::Implicit), heat_step: Some(2.0), operator: None };
     /// WCSPH with explicit viscosity.
     pub const WCSPH_EXPLICIT: Variant =
-        Variant { pressure: Some(PressureSolver::Wcsph), viscosity: Some(ViscositySolver::Explicit), heat: None, heat_step: None };
+        Variant { pressure: Some(PressureSolver::Wcsph), viscosity: Some(ViscositySolver::Explicit), heat: None, heat_step: None, operator: None };
     /// WCSPH with implicit viscosity.
     pub const WCSPH_IMPLICIT: Variant =
-        Variant { pressure: Some(PressureSolver::Wcsph), viscosity: Some(ViscositySolver::Implicit), heat: None, heat_step: None };
+        Variant { pressure: Some(PressureSolver::Wcsph), viscosity: Some(ViscositySolver::Implicit), heat: None, heat_step: None, operator: None };
     /// DFSPH with explicit viscosity.
     pub const DFSPH_EXPLICIT: Variant =
-        Variant { pressure: Some(PressureSolver::Dfsph), viscosity: Some(ViscositySolver::Explicit), heat: None, heat_step: None };
+        Variant { pressure: Some(PressureSolver::Dfsph), viscosity: Some(ViscositySolver::Explicit), heat: None, heat_step: None, operator: None };
     /// DFSPH with implicit viscosity.
     pub const DFSPH_IMPLICIT: Variant =
-        Variant { pressure: Some(PressureSolver::Dfsph), viscosity: Some(ViscositySolver::Implicit), heat: None, heat_step: None };
+        Variant { pressure: Some(PressureSolver::Dfsph), viscosity: Some(ViscositySolver::Implicit), heat: None, heat_step: None, operator: None };
+    /// DFSPH with explicit viscosity on the Weiler operator (for comparison with the default).
+    pub const DFSPH_EXPLICIT_WEILER: Variant = Variant { operator: Some(ViscousOperator::Weiler), ..Variant::DFSPH_EXPLICIT };
+    /// DFSPH with implicit viscosity on the Weiler operator.
+    pub const DFSPH_IMPLICIT_WEILER: Variant = Variant { operator: Some(ViscousOperator::Weiler), ..Variant::DFSPH_IMPLICIT };
     /// No solver choice matters (the rheology evaluated on an imposed flow), or the scene's
     /// defaults (the stress cases).
-    pub const NONE: Variant = Variant { pressure: None, viscosity: None, heat: None, heat_step: None };
+    pub const NONE: Variant = Variant { pressure: None, viscosity: None, heat: None, heat_step: None, operator: None };
 
     /// Writes the overrides into a scene.
     pub fn apply(&self, scene: &mut Scene) {
@@ -114,6 +120,9 @@ impl Variant {
         }
         if let Some(heat) = self.heat {
             scene.solver.heat = heat;
+        }
+        if let Some(operator) = self.operator {
+            scene.solver.viscous_operator = operator;
         }
         if let Some(factor) = self.heat_step {
             let spacing = scene.scene.particle_spacing;
@@ -153,6 +162,15 @@ impl Variant {
         }
         if let Some(factor) = self.heat_step {
             parts.push(format!("dt={factor}h²/α"));
+        }
+        if let Some(operator) = self.operator {
+            parts.push(
+                match operator {
+                    ViscousOperator::Strain => "strain",
+                    ViscousOperator::Weiler => "weiler",
+                }
+                .to_owned(),
+            );
         }
         if parts.is_empty() { "rheology".to_owned() } else { parts.join(" ") }
     }

@@ -16,7 +16,7 @@
 use glam::Vec3;
 
 use super::ValidateError;
-use crate::scene::{KernelKind, SceneSource};
+use crate::scene::{KernelKind, SceneSource, ViscousOperator};
 use crate::sim::heat::{self, HeatTerms};
 use crate::sim::domain::Periodicity;
 use crate::sim::neighbours::{NeighbourLists, SpatialGrid, find_neighbours};
@@ -26,7 +26,7 @@ use crate::sim::{Kernel, Simulation, density};
 
 /// What the stability table shows, for the report.
 pub const EXPLANATION: &str = "Explicit Euler multiplies an eigenmode of the heat operator K (dT/dt = −K T) or of the \
-Weiler viscosity operator A (dv/dt = −A v) by 1 − dt λ, so it is stable while dt ≤ 2/λ_max. λ_max is measured by \
+viscosity operators A (strain and Weiler) (dv/dt = −A v) by 1 − dt λ, so it is stable while dt ≤ 2/λ_max. λ_max is measured by \
 power iteration from a lattice checkerboard on a 14³ cube of particles at 1 mm spacing, through the solver's own \
 stage functions; the solver's explicit limit is dt = 1/max Σ w (the positivity bound). The growth columns are \
 max|u| after 400 explicit steps from the checkerboard, at 0.98 and 1.02 times the measured edge.\n";
@@ -146,6 +146,7 @@ temperature = {{ uniform = 20.0 }}
             surface_transfer: 0.0,
             source_power_density: &[],
             smoothing_length_squared: (SPACING * SPACING) as f32,
+            lattice_response: self.sim.settings().lattice_response,
             area_calibration: 1.0,
         };
         let mut power = Vec::new();
@@ -154,12 +155,27 @@ temperature = {{ uniform = 20.0 }}
         1.0 / max_weight
     }
 
-    /// −dv/dt = A v (viscosity 1 Pa·s everywhere), flattened, and the solver's limit.
-    fn viscous_operator(&self, velocity: &[f64], out: &mut Vec<f64>) -> f64 {
+    /// −dv/dt = A v (viscosity 1 Pa·s everywhere) with `operator`, flattened, and the
+    /// solver's limit. The `Strain` operator's rotation rates come from `velocity` itself, as
+    /// in an explicit step.
+    fn viscous_operator(&self, operator: ViscousOperator, velocity: &[f64], out: &mut Vec<f64>) -> f64 {
         let n = self.sim.particles().len();
         let eta = vec![1.0f32; n];
-        let terms = ViscousTerms { density: &self.density, viscosity: &eta, friction: &[], smoothing_length_squared: (SPACING * SPACING) as f32, rigid: &[] };
         let v: Vec<Vec3> = velocity.chunks(3).map(|c| Vec3::new(c[0] as f32, c[1] as f32, c[2] as f32)).collect();
+        let (mut strain_rate, mut rotation) = (Vec::new(), Vec::new());
+        if operator == ViscousOperator::Strain {
+            viscosity::compute_strain_rate(self.fluid(), self.walls(), &v, &self.density, &mut strain_rate, &mut rotation);
+        }
+        let terms = ViscousTerms {
+            operator,
+            density: &self.density,
+            viscosity: &eta,
+            rotation: &rotation,
+            friction: &[],
+            smoothing_length_squared: (SPACING * SPACING) as f32,
+            lattice_response: self.sim.settings().lattice_response,
+            rigid: &[],
+        };
         out.resize(3 * n, 0.0);
         let mut max_weight = 0.0f32;
         for i in 0..n {
@@ -173,7 +189,6 @@ temperature = {{ uniform = 20.0 }}
     }
 }
 
-/// Weighted inner product Σ wᵢ aᵢ bᵢ.
 fn weighted_dot(weight: &[f64], a: &[f64], b: &[f64]) -> f64 {
     a.iter().zip(b).zip(weight).map(|((x, y), w)| w * x * y).sum()
 }
@@ -217,10 +232,9 @@ pub fn measure(kernel: KernelKind) -> Result<Vec<StabilityEdge>, ValidateError> 
     let (heat_eigenvalue, heat_limit, heat_below, heat_above) = measure_operator(&lattice.checkerboard, &capacity, &mut |t, out| lattice.heat_operator(t, out));
     let mass: Vec<f64> = p.mass.iter().flat_map(|&m| [f64::from(m); 3]).collect();
     let velocity_start: Vec<f64> = lattice.checkerboard.iter().flat_map(|&c| [c, 0.5 * c, -0.25 * c]).collect();
-    let (viscous_eigenvalue, viscous_limit, viscous_below, viscous_above) = measure_operator(&velocity_start, &mass, &mut |v, out| lattice.viscous_operator(v, out));
     let kinematic_viscosity = 1.0 / f64::from(material.rest_density);
     let spacing_squared = SPACING * SPACING;
-    Ok(vec![
+    let mut edges = vec![
         StabilityEdge {
             kernel,
             operator: "heat",
@@ -232,18 +246,22 @@ pub fn measure(kernel: KernelKind) -> Result<Vec<StabilityEdge>, ValidateError> 
             growth_below: heat_below,
             growth_above: heat_above,
         },
-        StabilityEdge {
+    ];
+    for (operator, name) in [(ViscousOperator::Strain, "viscosity (strain)"), (ViscousOperator::Weiler, "viscosity (weiler)")] {
+        let (eigenvalue, limit, below, above) = measure_operator(&velocity_start, &mass, &mut |v, out| lattice.viscous_operator(operator, v, out));
+        edges.push(StabilityEdge {
             kernel,
-            operator: "viscosity",
+            operator: name,
             particles: p.len(),
-            largest_eigenvalue: viscous_eigenvalue,
-            solver_limit: viscous_limit,
-            edge: 2.0 / viscous_eigenvalue,
-            edge_in_diffusive_units: 2.0 / viscous_eigenvalue * kinematic_viscosity / spacing_squared,
-            growth_below: viscous_below,
-            growth_above: viscous_above,
-        },
-    ])
+            largest_eigenvalue: eigenvalue,
+            solver_limit: limit,
+            edge: 2.0 / eigenvalue,
+            edge_in_diffusive_units: 2.0 / eigenvalue * kinematic_viscosity / spacing_squared,
+            growth_below: below,
+            growth_above: above,
+        });
+    }
+    Ok(edges)
 }
 
 /// A Markdown table of measured edges.
