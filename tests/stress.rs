@@ -80,12 +80,12 @@ fn particles_stacked_on_one_point_wcsph() {
     assert!(metric(&r, "initial elastic energy, J") > 0.0, "the stack was not compressed");
 }
 
-/// The same with DFSPH, the default. It fails: the constant-density solve removes the 8 × ρ0
-/// overlap through velocities that scale as 1/dt, so no smaller step keeps a particle under
-/// half a support radius per step, and the run stops with `Unstable` at its first step (no NaN
-/// is written). Open defect, reported with issue 4; run with `--ignored`.
+/// The same with DFSPH, the default. Two things make it pass: coincident particles are moved
+/// apart (no pair force can separate them, src/sim/coincident.rs), and the constant-density
+/// solve removes at most 5 % of rest density of compression per step (else its 1/dt
+/// corrections move the overlap further than half a support radius in one step at any dt);
+/// without either one the run stops with `Unstable` (measured).
 #[test]
-#[ignore = "open defect: DFSPH stops as Unstable on particles stacked on one point"]
 fn particles_stacked_on_one_point_dfsph() {
     assert_sound(&stacked("dfsph"));
 }

@@ -128,3 +128,14 @@ fn v4_bingham_plug_flow() {
         assert!((plug.value - 1.0).abs() < 0.2, "{}: plug speed ratio {}", r.series, plug.value);
     }
 }
+
+/// V2 with the moving plate at 10 particles across: at J = 10 the steady momentum flux matches
+/// the flow curve at γ̇ = V0/L within 10 % for γ̇ = 1e-3 … 1e3 1/s (measured 2.7–5.6 %, the
+/// held walls' first-order offset). The yield-plateau series (J = 1e3, 1e6) are in the report,
+/// with the open defect stated there.
+#[test]
+fn v2_gnf_couette_at_j_10() {
+    let results = coarsest(Case::V2GnfCouette, Variant::DFSPH_IMPLICIT);
+    let r = results.iter().find(|r| r.series.ends_with("J=1e1")).expect("the J = 10 series");
+    assert!(r.error.e2 < 0.1, "{}: E2 {}", r.series, r.error.e2);
+}

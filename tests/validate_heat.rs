@@ -20,22 +20,23 @@ fn metric(result: &CaseResult, name: &str) -> (f64, f64) {
     (m.value, m.reference.expect("metric has a reference"))
 }
 
-/// H2 cube, 9 particles per side: E2 < 0.09 over Fo 0.02, 0.05, 0.1; the centre within 0.025
-/// of REFERENCES.md's 0.9273, 0.4607, 0.1068 (the collider wall acts half a spacing out, so
-/// the centre cools late: measured +0.014, +0.044, +0.021).
+/// H2 cube, 9 particles per side: E2 < 0.012 over Fo 0.02, 0.05, 0.1 (measured 6.5e-3); the
+/// centre within 0.01 of REFERENCES.md's 0.9273, 0.4607, 0.1068 (measured +0.0016, +0.0049,
+/// +0.0011).
 #[test]
 fn h2_cube_cools_like_the_series_solution() {
     let r = coarsest(Case::H2Cube, Variant::HEAT_EXPLICIT);
-    assert!(r.error.e2 < 0.09, "E2 {}", r.error.e2);
+    assert!(r.error.e2 < 0.012, "E2 {}", r.error.e2);
     for (fourier, published) in [("0.02", 0.9273), ("0.05", 0.4607), ("0.10", 0.1068)] {
         let (measured, exact) = metric(&r, &format!("centre θ at Fo {fourier}"));
         // The centre particle sits at the centre: the series there is the published value.
         assert!((exact - published).abs() < 1e-4, "series {exact} vs {published}");
-        assert!((measured - published).abs() < 0.05, "Fo {fourier}: {measured} vs {published}");
+        assert!((measured - published).abs() < 0.01, "Fo {fourier}: {measured} vs {published}");
     }
 }
 
-/// H2 sphere, R = 6 spacings: E2 < 0.05; centre within 0.03 of 0.9660, 0.7071, 0.2771.
+/// H2 sphere, R = 6 spacings: E2 < 0.05 (measured 0.018); centre within 0.03 of 0.9660,
+/// 0.7071, 0.2771 (measured −0.0017, −0.0118, −0.0089).
 #[test]
 fn h2_sphere_cools_like_the_series_solution() {
     let r = coarsest(Case::H2Sphere, Variant::HEAT_EXPLICIT);
@@ -46,20 +47,20 @@ fn h2_sphere_cools_like_the_series_solution() {
     }
 }
 
-/// H3 Gaussian pulse: E2 < 5e-3; peak ratio 0.354 at σ² = 2σ0² within 0.015 (measured 0.366 at
-/// σ0 = 1.75 spacings); total heat constant to 1e-12.
+/// H3 Gaussian pulse: E2 < 1e-3 (measured 6.4e-4); peak ratio 0.354 at σ² = 2σ0² within 0.01
+/// (measured 0.350 at σ0 = 1.75 spacings); total heat constant to 1e-12.
 #[test]
 fn h3_pulse_spreads_and_keeps_its_heat() {
     let r = coarsest(Case::H3Pulse, Variant::HEAT_EXPLICIT);
-    assert!(r.error.e2 < 5e-3, "E2 {}", r.error.e2);
+    assert!(r.error.e2 < 1e-3, "E2 {}", r.error.e2);
     let (peak, exact_peak) = metric(&r, "peak ratio (T − T∞)/ΔT");
     assert!((exact_peak - 0.354).abs() < 2e-3);
-    assert!((peak - 0.354).abs() < 0.015, "peak ratio {peak}");
+    assert!((peak - 0.354).abs() < 0.01, "peak ratio {peak}");
     let (drift, _) = metric(&r, "relative drift of Σ m c T");
     assert!(drift < 1e-12, "heat drift {drift}");
 }
 
-/// H4, same material: E2 < 0.02, and the two layers at the interface average T_i = 50 °C to
+/// H4, same material: E2 < 0.02 (measured 0.018), and the two layers at the interface average T_i = 50 °C to
 /// 0.05 K (their exact mean is 50 by symmetry).
 #[test]
 fn h4_equal_blocks_meet_at_the_mean() {

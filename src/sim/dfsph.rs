@@ -31,6 +31,13 @@ pub const MIN_NEIGHBOURS_FOR_DIVERGENCE: usize = 20;
 /// dt = 0.175 √(Δx/g) (3.5 ms) and jitters along the walls at max|v| ≈ 0.25 m/s with 0.25 (5 ms).
 pub const FORCE_COEFFICIENT: f64 = 0.15;
 
+/// The constant-density solve removes at most this much compression (as a fraction of rest
+/// density) in one step. Flow keeps compression near the tolerance (5e-4), far below it; a
+/// heavily overlapped input (particles stacked on one point, overlapping objects) would
+/// otherwise be pushed apart in one step with velocities that scale as 1/dt, which no smaller
+/// step can keep under half a support radius of travel.
+pub const MAX_COMPRESSION_REMOVED_PER_STEP: f32 = 0.05;
+
 /// The constant-density solve always takes at least this many iterations (Bender & Koschier
 /// 2017, Algorithm 3: l < 2).
 const MIN_DENSITY_ITERATIONS: u32 = 2;
@@ -206,7 +213,9 @@ pub fn solve_density(
             .enumerate()
             .map(|(i, (k, total))| {
                 let predicted = density[i] + dt * density_rate(pairs, velocity_now, i);
-                let compression = (predicted - fluid.rest_density[i]).max(0.0);
+                let rest = fluid.rest_density[i];
+                let target = rest.max(density[i] - MAX_COMPRESSION_REMOVED_PER_STEP * rest);
+                let compression = (predicted - target).max(0.0);
                 *k = compression * inverse_dt_squared * factor[i];
                 *total += *k;
                 f64::from(compression / fluid.rest_density[i])

@@ -19,6 +19,8 @@ pub struct Scratch {
     pub rotation: Vec<glam::Vec3>,
     /// Rigid or held particles: the rows the viscosity solve takes as given.
     pub fixed_rows: Vec<bool>,
+    /// Displacements of coincident particles ([`super::coincident::separate`]), m.
+    pub displacement: Vec<glam::Vec3>,
     /// Dynamic viscosity, Pa·s.
     pub viscosity: Vec<f32>,
     /// Acceleration from every explicit force, m/s².

@@ -28,6 +28,7 @@ use super::domain::Periodicity;
 use super::implicit_heat;
 use super::implicit_viscosity::{self, SolveControl};
 use super::density;
+use super::coincident;
 
 /// Heat settings of a scene that solves the heat equation.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -431,6 +432,12 @@ impl Simulation {
         &self.scratch.viscosity
     }
 
+    /// Per-particle strain rate γ̇ = sqrt(½ D:D) of the last step, 1/s (empty for Newtonian
+    /// scenes on the Weiler operator, which do not need it).
+    pub fn strain_rate(&self) -> &[f32] {
+        &self.scratch.strain_rate
+    }
+
     /// Statistics of the last finished frame (frame 1: the initial state).
     pub fn frame_stats(&self) -> &FrameStats {
         &self.frame_stats
@@ -588,6 +595,9 @@ impl Simulation {
         if motion || !self.neighbours_current {
             self.update_neighbours();
         }
+        if motion && self.separate_coincident() > 0 {
+            self.update_neighbours();
+        }
         self.compute_density();
         if dfsph {
             self.correct_divergence();
@@ -640,6 +650,19 @@ impl Simulation {
             find_neighbours(&particles.position, &boundary.position, boundary_grid, support_radius, false, periodicity, &mut neighbourhood.boundary);
         });
         self.neighbours_current = !self.settings.motion;
+    }
+
+    /// Stage 1b: moves coincident particles apart ([`coincident`]), which no pair force can do.
+    /// Returns how many moved (then the neighbour lists are rebuilt).
+    fn separate_coincident(&mut self) -> usize {
+        let (fluid, _) = views(&self.particles.position, &self.particles.mass, &self.rest_density, &self.neighbourhood, &self.boundary, &self.settings.kernel, &self.settings.periodicity);
+        let (id, spacing, displacement) = (&self.particles.id, self.settings.particle_spacing, &mut self.scratch.displacement);
+        let moved = Self::timed(&mut self.run_times, Stage::Neighbours, || coincident::displacements(fluid, id, spacing, displacement));
+        if moved > 0 {
+            let periodicity = self.settings.periodicity;
+            self.particles.position.par_iter_mut().zip(self.scratch.displacement.par_iter()).for_each(|(x, d)| *x = periodicity.wrap(*x + *d));
+        }
+        moved
     }
 
     /// Stage 2: SPH density by summation with the Akinci boundary term ([`density`]).

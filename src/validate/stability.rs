@@ -2,9 +2,12 @@
 //! measured rather than taken from the literature's constants (REFERENCES.md, "Time-step
 //! limits").
 //!
-//! Both operators are linear and self-adjoint under the capacity (heat) or mass (viscosity)
-//! inner product: dT/dt = −K T and dv/dt = −A v with K, A positive semi-definite. Explicit
-//! Euler multiplies an eigenmode by 1 − dt λ, so it is stable exactly while dt ≤ 2 / λ_max.
+//! The operators are linear: dT/dt = −K T and dv/dt = −A v. K and the Weiler A are self-adjoint
+//! and positive semi-definite under the capacity (heat) or mass (viscosity) inner product; the
+//! strain operator's rotation term is not self-adjoint, but its top mode is the checkerboard,
+//! whose corrected gradient (and so rotation) vanishes, where it equals its symmetric Laplacian
+//! part. Explicit Euler multiplies an eigenmode by 1 − dt λ, so it is stable while
+//! dt ≤ 2 / λ_max.
 //! λ_max is found by power iteration from a lattice checkerboard (the top mode's neighbourhood)
 //! on a cube of lattice particles, through the solver's own stage functions
 //! ([`heat::heating_rate`], [`viscosity::viscous_acceleration`]). The solver's step limit is
