@@ -99,3 +99,14 @@ fn heat_is_conserved_with_insulated_surfaces() {
     let (residual, _) = metric(&r, "energy-balance residual, J");
     assert!(residual.abs() < 1e-9, "residual {residual}");
 }
+
+/// The heat cases with motion on and J = 1e8 (REFERENCES.md: frozen first, then moving): the
+/// neighbour search and reordering, DFSPH and the rigid limit run around the heat solve, and
+/// each case stays inside the bound of its frozen run (measured: the same E2 to 3 digits).
+#[test]
+fn heat_cases_with_motion_on_keep_their_bounds() {
+    for case in [Case::H2Cube, Case::H2Sphere, Case::H3Pulse, Case::H4Equal, Case::H4Unequal] {
+        let r = coarsest(case, Variant::HEAT_EXPLICIT_MOVING);
+        assert!(r.error.e2 < case.bound().0, "{}: E2 {}", case.name(), r.error.e2);
+    }
+}

@@ -188,7 +188,7 @@ impl Case {
     pub fn variants(self) -> Vec<Variant> {
         match self {
             Case::H1Slab | Case::H2Cube | Case::H2Sphere | Case::H3Pulse | Case::H4Equal | Case::H4Unequal | Case::H5MaxPrinciple | Case::HeatConservation => {
-                vec![Variant::HEAT_EXPLICIT, Variant::HEAT_IMPLICIT, Variant::HEAT_IMPLICIT_LONG]
+                vec![Variant::HEAT_EXPLICIT, Variant::HEAT_EXPLICIT_MOVING, Variant::HEAT_IMPLICIT, Variant::HEAT_IMPLICIT_LONG]
             }
             Case::V2Rheometer => vec![Variant::NONE],
             Case::V1Poiseuille | Case::V2Couette => vec![Variant::DFSPH_EXPLICIT, Variant::DFSPH_IMPLICIT, Variant::DFSPH_EXPLICIT_WEILER],
@@ -310,6 +310,11 @@ latent_heat = 0.0
     )
 }
 
+/// Time on the thermal clock (simulated time × thermal.time_scale), s.
+fn thermal_time(sim: &Simulation) -> f64 {
+    sim.clock().time * sim.settings().heat.as_ref().map_or(1.0, |heat| heat.time_scale)
+}
+
 fn point(p: Vec3) -> [f64; 3] {
     [f64::from(p.x), f64::from(p.y), f64::from(p.z)]
 }
@@ -386,7 +391,7 @@ temperature = {{ uniform = {initial} }}
         run.frame_with(&mut hold)?;
     }
     let steady = compare(&run.sim, 1.0);
-    metrics.push(Metric::against(format!("steady-state E2 at Fo {:.2}", run.sim.clock().time * TEST_DIFFUSIVITY / (length * length)), steady.e2, 0.0));
+    metrics.push(Metric::against(format!("steady-state E2 at Fo {:.2}", thermal_time(&run.sim) * TEST_DIFFUSIVITY / (length * length)), steady.e2, 0.0));
     Ok(run.result(variant.label(), level, spacing, error, case.bound_for(variant), metrics))
 }
 
@@ -504,7 +509,7 @@ fn h3_pulse(case: Case, variant: Variant, level: usize, spacing: f64) -> Result<
     let mut run = Runner::new(case.name(), scene, variant)?;
     let before = set_pulse(&mut run.sim, sigma0, amplitude);
     run.frame()?;
-    let t = run.sim.clock().time;
+    let t = thermal_time(&run.sim);
     let p = run.sim.particles();
     let rise = |i: usize| p.temperature[i] - COLD;
     let exact_rise = |i: usize| exact::gaussian_pulse(f64::from(p.position[i].length_squared()), t, TEST_DIFFUSIVITY, sigma0, amplitude, COLD) - COLD;
@@ -546,7 +551,7 @@ fn h4_contact(case: Case, variant: Variant, level: usize, spacing: f64, unequal:
     let (scene, left, right) = contact_scene(case, spacing, 60.0, 2, unequal)?;
     let mut run = Runner::new(case.name(), scene, variant)?;
     run.frame()?;
-    let t = run.sim.clock().time;
+    let t = thermal_time(&run.sim);
     let interface = exact::contact_interface(left, right);
     let p = run.sim.particles();
     let x = |i: usize| f64::from(p.position[i].x);

@@ -28,9 +28,8 @@ pub use cases::Case;
 pub use stress::StressCase;
 
 /// Parts of REFERENCES.md not in the suite, and why.
-pub const NOT_RUN: [&str; 2] = [
-    "V2 wall stress of the GNF material under the moving plate: the flow curve is checked on an imposed uniform shear (v2-rheometer) instead; the Couette start-up runs Newtonian (v2-couette)",
-    "H2 and H4 with motion on and a rigid J (REFERENCES.md runs heat cases frozen first, then moving): only the frozen runs are in the suite",
+pub const NOT_RUN: [&str; 1] = [
+    "H2 centre values at Fo 0.2 (cube) and 0.5 (sphere): the fields are compared at the three earlier Fourier numbers, where θ is large enough for a relative error to mean something",
 ];
 
 /// A case's description by name, reference or stress (for the report).
@@ -80,35 +79,48 @@ pub struct Variant {
     pub heat_step: Option<f64>,
     /// `solver.viscous_operator`.
     pub operator: Option<ViscousOperator>,
+    /// Heat cases with motion on ([`Variant::HEAT_EXPLICIT_MOVING`]).
+    pub moving: bool,
 }
+
+/// J of every material in the moving heat series.
+const MOVING_JUMP: f64 = 1e8;
+/// thermal.time_scale of the moving heat series.
+const MOVING_TIME_SCALE: f64 = 1e4;
 
 impl Variant {
     /// Explicit heat, particles frozen (pressure and viscosity do not run).
-    pub const HEAT_EXPLICIT: Variant = Variant { pressure: None, viscosity: None, heat: Some(HeatSolver::Explicit), heat_step: None, operator: None };
+    pub const HEAT_EXPLICIT: Variant = Variant { pressure: None, viscosity: None, heat: Some(HeatSolver::Explicit), heat_step: None, operator: None, moving: false };
     /// Implicit heat at dt = 0.5 spacing²/α: 1.6 times the measured explicit stability edge
     /// (0.307 spacing²/α with the Wendland kernel) and 3.7 times the explicit step.
-    pub const HEAT_IMPLICIT: Variant = Variant { pressure: None, viscosity: None, heat: Some(HeatSolver::Implicit), heat_step: Some(0.5), operator: None };
+    pub const HEAT_IMPLICIT: Variant = Variant { pressure: None, viscosity: None, heat: Some(HeatSolver::Implicit), heat_step: Some(0.5), operator: None, moving: false };
+    /// Explicit heat with motion on (REFERENCES.md: heat cases frozen first, then moving with a
+    /// rigid J): every material at J = 1e8 and no gravity, so the reference solutions still hold
+    /// while the neighbour search and reordering, DFSPH, the rigid limit and the colliders run
+    /// around the heat solve; thermal.time_scale = 1e4 runs the conduction on the thermal clock
+    /// (frame times scale with it).
+    pub const HEAT_EXPLICIT_MOVING: Variant = Variant { moving: true, ..Variant::HEAT_EXPLICIT };
     /// Implicit heat at dt = 2 spacing²/α, 15 times the explicit step.
-    pub const HEAT_IMPLICIT_LONG: Variant = Variant { pressure: None, viscosity: None, heat: Some(HeatSolver::Implicit), heat_step: Some(2.0), operator: None };
+    pub const HEAT_IMPLICIT_LONG: Variant = Variant { pressure: None, viscosity: None, heat: Some(HeatSolver::Implicit), heat_step: Some(2.0), operator: None, moving: false };
     /// WCSPH with explicit viscosity.
     pub const WCSPH_EXPLICIT: Variant =
-        Variant { pressure: Some(PressureSolver::Wcsph), viscosity: Some(ViscositySolver::Explicit), heat: None, heat_step: None, operator: None };
+        Variant { pressure: Some(PressureSolver::Wcsph), viscosity: Some(ViscositySolver::Explicit), heat: None, heat_step: None, operator: None, moving: false };
     /// WCSPH with implicit viscosity.
     pub const WCSPH_IMPLICIT: Variant =
-        Variant { pressure: Some(PressureSolver::Wcsph), viscosity: Some(ViscositySolver::Implicit), heat: None, heat_step: None, operator: None };
+        Variant { pressure: Some(PressureSolver::Wcsph), viscosity: Some(ViscositySolver::Implicit), heat: None, heat_step: None, operator: None, moving: false };
     /// DFSPH with explicit viscosity.
     pub const DFSPH_EXPLICIT: Variant =
-        Variant { pressure: Some(PressureSolver::Dfsph), viscosity: Some(ViscositySolver::Explicit), heat: None, heat_step: None, operator: None };
+        Variant { pressure: Some(PressureSolver::Dfsph), viscosity: Some(ViscositySolver::Explicit), heat: None, heat_step: None, operator: None, moving: false };
     /// DFSPH with implicit viscosity.
     pub const DFSPH_IMPLICIT: Variant =
-        Variant { pressure: Some(PressureSolver::Dfsph), viscosity: Some(ViscositySolver::Implicit), heat: None, heat_step: None, operator: None };
+        Variant { pressure: Some(PressureSolver::Dfsph), viscosity: Some(ViscositySolver::Implicit), heat: None, heat_step: None, operator: None, moving: false };
     /// DFSPH with explicit viscosity on the Weiler operator (for comparison with the default).
     pub const DFSPH_EXPLICIT_WEILER: Variant = Variant { operator: Some(ViscousOperator::Weiler), ..Variant::DFSPH_EXPLICIT };
     /// DFSPH with implicit viscosity on the Weiler operator.
     pub const DFSPH_IMPLICIT_WEILER: Variant = Variant { operator: Some(ViscousOperator::Weiler), ..Variant::DFSPH_IMPLICIT };
     /// No solver choice matters (the rheology evaluated on an imposed flow), or the scene's
     /// defaults (the stress cases).
-    pub const NONE: Variant = Variant { pressure: None, viscosity: None, heat: None, heat_step: None, operator: None };
+    pub const NONE: Variant = Variant { pressure: None, viscosity: None, heat: None, heat_step: None, operator: None, moving: false };
 
     /// Writes the overrides into a scene.
     pub fn apply(&self, scene: &mut Scene) {
@@ -123,6 +135,19 @@ impl Variant {
         }
         if let Some(operator) = self.operator {
             scene.solver.viscous_operator = operator;
+        }
+        if self.moving {
+            scene.solver.motion = true;
+            for material in &mut scene.materials {
+                (material.jump_solid, material.jump_liquid) = (Some(MOVING_JUMP), Some(MOVING_JUMP));
+            }
+            let mut thermal = scene.thermal_or_default();
+            thermal.time_scale = MOVING_TIME_SCALE;
+            scene.thermal = Some(thermal);
+            scene.scene.fps *= MOVING_TIME_SCALE;
+            // Most of these bodies have no floor: under gravity they would fall away from the
+            // reference solution's fixed frame.
+            scene.scene.gravity = [0.0; 3];
         }
         if let Some(factor) = self.heat_step {
             let spacing = scene.scene.particle_spacing;
@@ -171,6 +196,9 @@ impl Variant {
                 }
                 .to_owned(),
             );
+        }
+        if self.moving {
+            parts.push("moving".to_owned());
         }
         if parts.is_empty() { "rheology".to_owned() } else { parts.join(" ") }
     }
