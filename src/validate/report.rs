@@ -308,7 +308,7 @@ pub fn plot(results: &[CaseResult], path: &Path, exactness: &dyn Fn(&str) -> boo
     let plot_error = |message: String| ValidateError::Write { path: path.to_path_buf(), message };
     plotters::style::register_font("sans-serif", FontStyle::Normal, FONT).map_err(|_| plot_error("the bundled font does not load".to_owned()))?;
     let points: Vec<&CaseResult> = results.iter().filter(|r| r.error.e2 > 0.0 && r.error.e2.is_finite() && r.wall_seconds > 0.0).collect();
-    let (width, height) = (2000u32, 900u32);
+    let (width, height) = (2400u32, 1100u32);
     // The bitmap backend picks its encoder from the extension, so the temporary name keeps `.png`.
     let temporary = path.with_extension("partial.png");
     if let Some(parent) = path.parent().filter(|p| !p.as_os_str().is_empty()) {
@@ -330,17 +330,19 @@ pub fn plot(results: &[CaseResult], path: &Path, exactness: &dyn Fn(&str) -> boo
     std::fs::rename(&temporary, path).map_err(|e| plot_error(e.to_string()))
 }
 
-/// One log-log panel; the marker shape follows the case (`cases` gives the order), the colour
-/// the series.
-fn draw_panel<DB: DrawingBackend>(area: &DrawingArea<DB, plotters::coord::Shift>, title: &str, points: &[&CaseResult], cases: &[&'static str]) -> Result<(), String> {
+/// One log-log panel with its legend in a column to the right of the chart (so it never covers
+/// data); the marker shape follows the case (`cases` gives the order), the colour the series.
+fn draw_panel<DB: DrawingBackend>(panel: &DrawingArea<DB, plotters::coord::Shift>, title: &str, points: &[&CaseResult], cases: &[&'static str]) -> Result<(), String> {
     let text = |e: DrawingAreaErrorKind<DB::ErrorType>| e.to_string();
+    let chart_width = panel.dim_in_pixel().0 * 62 / 100;
+    let (area, legend) = panel.split_horizontally(chart_width);
     let bounds = |values: &mut dyn Iterator<Item = f64>| {
         let (lo, hi) = values.fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), v| (lo.min(v), hi.max(v)));
         if lo.is_finite() { (lo / 2.0, hi * 3.0) } else { (1e-3, 1.0) }
     };
     let (t_lo, t_hi) = bounds(&mut points.iter().map(|r| r.wall_seconds));
     let (e_lo, e_hi) = bounds(&mut points.iter().map(|r| r.error.e2));
-    let mut chart = ChartBuilder::on(area)
+    let mut chart = ChartBuilder::on(&area)
         .caption(title, ("sans-serif", 24))
         .margin(20)
         .x_label_area_size(50)
@@ -367,25 +369,23 @@ fn draw_panel<DB: DrawingBackend>(area: &DrawingArea<DB, plotters::coord::Shift>
         let mut line: Vec<(f64, f64)> = points.iter().filter(|r| r.case == *case && r.series == *label).map(|r| (r.wall_seconds, r.error.e2)).collect();
         line.sort_by(|a, b| a.0.total_cmp(&b.0));
         let marker = cases.iter().position(|c| c == case).unwrap_or(0) % 3;
-        chart
-            .draw_series(LineSeries::new(line.clone(), colour.stroke_width(2)))
-            .map_err(text)?
-            .label(format!("{case} {label}"))
-            .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], colour.stroke_width(2)));
+        chart.draw_series(LineSeries::new(line.clone(), colour.stroke_width(2))).map_err(text)?;
         match marker {
             0 => chart.draw_series(line.iter().map(|&p| Circle::new(p, 5, colour.filled()))).map(|_| ()),
             1 => chart.draw_series(line.iter().map(|&p| TriangleMarker::new(p, 6, colour.filled()))).map(|_| ()),
             _ => chart.draw_series(line.iter().map(|&p| Cross::new(p, 5, colour.stroke_width(2)))).map(|_| ()),
         }
         .map_err(text)?;
-    }
-    chart
-        .configure_series_labels()
-        .position(SeriesLabelPosition::LowerRight)
-        .label_font(("sans-serif", 13))
-        .background_style(WHITE.mix(0.85))
-        .border_style(BLACK)
-        .draw()
+        // The legend entry: line, marker, label, one row each from the top of the column.
+        let y = 60 + 18 * index as i32;
+        legend.draw(&PathElement::new(vec![(10, y), (40, y)], colour.stroke_width(2))).map_err(text)?;
+        match marker {
+            0 => legend.draw(&Circle::new((25, y), 5, colour.filled())),
+            1 => legend.draw(&TriangleMarker::new((25, y), 6, colour.filled())),
+            _ => legend.draw(&Cross::new((25, y), 5, colour.stroke_width(2))),
+        }
         .map_err(text)?;
+        legend.draw(&Text::new(format!("{case} {label}"), (50, y - 7), ("sans-serif", 13))).map_err(text)?;
+    }
     Ok(())
 }
