@@ -38,6 +38,7 @@ fn h2_cube_cools_like_the_series_solution() {
 /// H2 sphere, R = 6 spacings: E2 < 0.05 (measured 0.018); centre within 0.03 of 0.9660,
 /// 0.7071, 0.2771 (measured −0.0017, −0.0118, −0.0089).
 #[test]
+#[expect(clippy::approx_constant, reason = "0.7071 is REFERENCES.md's tabulated centre value at Fo 0.1, not 1/√2")]
 fn h2_sphere_cools_like_the_series_solution() {
     let r = coarsest(Case::H2Sphere, Variant::HEAT_EXPLICIT);
     assert!(r.error.e2 < 0.05, "E2 {}", r.error.e2);

@@ -244,7 +244,7 @@ fn an_unwritable_vdb_directory_is_an_error_naming_the_field() {
         1,
     ));
     let options = RunOptions { out_dir: Some(tmp.0.clone()), frames: None };
-    let error = run_scene(&scene, &options, &mut |_| ControlFlow::Continue(())).err().expect("the run must fail");
+    let error = run_scene(&scene, &options, &mut |_| ControlFlow::Continue(())).expect_err("the run must fail");
     let message = error.to_string();
     assert!(message.contains("[output] field `vdb`") && message.contains("vdb"), "{message}");
     assert!(!tmp.0.join("vdb").is_dir());

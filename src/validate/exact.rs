@@ -227,6 +227,7 @@ mod tests {
     }
 
     #[test]
+    #[expect(clippy::approx_constant, reason = "0.7071 is REFERENCES.md's tabulated centre value at Fo 0.1, not 1/√2")]
     fn sphere_centre_matches_references() {
         for (fourier, value) in [(0.05, 0.9660), (0.1, 0.7071), (0.2, 0.2771), (0.5, 0.01438)] {
             let centre = sphere_theta(0.0, fourier);
