@@ -216,7 +216,7 @@ impl Case {
             Case::H5MaxPrinciple => (1e-12, "round-off: the explicit step keeps dt Σ w ≤ 1"),
             Case::V1Poiseuille => (0.15, "held walls at rest act from the first wall layer, half a spacing outside the plate (first order), compared from t = 0.0225 s when u is 18 % of u_max"),
             Case::V2Couette => (0.15, "as V1: held walls, first order"),
-            Case::V2GnfCouette => (0.1, "held walls act from about half a spacing outside the plate, so the interior γ̇ is low by up to dx/L (measured 5.6 %, 3.8 %, 2.9 % at J = 10: first order). Open: on the yield plateau (J ≥ 1e3, γ̇ ≤ 10 1/s), where the flow curve is nearly flat, the steady state is ill-conditioned: the profile drifts by up to 25 % from uniform shear and η dv/dy by up to 38 % (measured); and at the finest spacing J = 10 at γ̇ = 10 1/s reads η 17 % low at the right slope, which points at per-particle strain-rate noise from the pressure solve (its corrections scale as 1/dt) biasing η where the flow curve bends"),
+            Case::V2GnfCouette => (0.1, "held walls act from about half a spacing outside the plate, so the interior γ̇ is low by up to dx/L (measured 5.6 %, 3.8 %, 2.9 % at J = 10: first order). Open: on the yield plateau (J ≥ 1e3, γ̇ ≤ 10 1/s), where the flow curve is nearly flat, the steady state is ill-conditioned: the profile drifts by up to 25 % from uniform shear and η dv/dy by up to 38 % (measured); and at the finest spacing J = 10 at γ̇ = 10 1/s reads η 17 % low at the right slope: the interior strain rate averages 20 1/s at a profile slope of 9.9 1/s, the density solve's velocity noise (about density_tolerance/dt = 5 1/s); with density_tolerance = 1e-6 it reads 9.8 1/s, but that tolerance, below what the f32 solve reaches, makes V1 and V4 worse (measured), so the default stays"),
             Case::V4Bingham => (0.25, "the regularised GNF profile differs from Bingham by O(1/J) near the plug edge; held walls, first order"),
             Case::DiffusionRate => (0.03, "second order in k·dx: at 16 spacings per wavelength a consistent three-point difference gives 4 sin²(k dx/2)/(k dx)² = 0.987 (heat measured 0.987), and the strain operator's rotation term, from the corrected gradient, lags its Laplacian part (measured 1.025, 1.012, 1.006 at 16, 24, 32 spacings)"),
             Case::V2Rheometer => (1e-3, "the corrected gradient is exact for a linear field; f32 positions and velocities"),
@@ -829,8 +829,8 @@ type ChannelRun = (Runner, Vec<Option<f32>>, Vec<Vec3>);
 /// `[domain]` (6 spacings each). Three layers of particles beyond each wall are held
 /// ([`Simulation::hold`]) and reset to the wall's velocity after every step (the bottom at
 /// rest, the top at `top_speed` along x, translating with it): the fixed boundary particles of
-/// Morris et al. 1997. Returns the
-/// runner, each particle's wall velocity by id (`None` for fluid) and start positions by id.
+/// Morris et al. 1997. Returns the runner, each particle's wall velocity by id (`None` for
+/// fluid) and start positions by id.
 fn channel(case: Case, variant: Variant, spec: Channel<'_>) -> Result<ChannelRun, ValidateError> {
     let Channel { spacing, gap, material, body_force, fps, frames } = spec;
     let wall = 3.0 * spacing;
