@@ -8,21 +8,31 @@ use super::view::{BoundaryView, FluidView};
 /// ψᵦ = ρ0 Vᵦ).
 ///
 /// Reads positions, masses, rest densities and neighbours of `fluid`, positions and volumes of
-/// `boundary`; writes `density` (kg/m³).
-pub fn compute_density(fluid: FluidView<'_>, boundary: BoundaryView<'_>, density: &mut Vec<f32>) {
+/// `boundary`; writes `density` (kg/m³). Returns the smallest distance between two fluid
+/// particles (m; infinite without pairs), which flags coincident particles
+/// ([`super::coincident`]) at no extra pass.
+pub fn compute_density(fluid: FluidView<'_>, boundary: BoundaryView<'_>, density: &mut Vec<f32>) -> f32 {
     density.resize(fluid.len(), 0.0);
     let kernel = fluid.kernel;
     let self_weight = kernel.value(0.0);
-    density.par_iter_mut().enumerate().for_each(|(i, rho)| {
-        let xi = fluid.position[i];
-        let mut sum = fluid.mass[i] * self_weight;
-        for &j in fluid.neighbours.of(i) {
-            sum += fluid.mass[j as usize] * kernel.value((fluid.offset(xi, j as usize)).length());
-        }
-        let mut walls = 0.0;
-        for &b in boundary.neighbours.of(i) {
-            walls += boundary.volume[b as usize] * kernel.value((fluid.wall_offset(xi, boundary.position[b as usize])).length());
-        }
-        *rho = sum + fluid.rest_density[i] * walls;
-    });
+    density
+        .par_iter_mut()
+        .enumerate()
+        .map(|(i, rho)| {
+            let xi = fluid.position[i];
+            let mut sum = fluid.mass[i] * self_weight;
+            let mut closest = f32::INFINITY;
+            for &j in fluid.neighbours.of(i) {
+                let distance = fluid.offset(xi, j as usize).length();
+                closest = closest.min(distance);
+                sum += fluid.mass[j as usize] * kernel.value(distance);
+            }
+            let mut walls = 0.0;
+            for &b in boundary.neighbours.of(i) {
+                walls += boundary.volume[b as usize] * kernel.value((fluid.wall_offset(xi, boundary.position[b as usize])).length());
+            }
+            *rho = sum + fluid.rest_density[i] * walls;
+            closest
+        })
+        .reduce(|| f32::INFINITY, f32::min)
 }

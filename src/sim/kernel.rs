@@ -88,21 +88,26 @@ impl Kernel {
         offset * (self.derivative(distance) / distance)
     }
 
-    /// The kernel sum Σⱼ W(xᵢ − xⱼ) over a full cubic lattice of `particle_spacing`, self
-    /// included: 1 / (the volume a lattice particle represents). Masses use it so that the
-    /// interior of a freshly sampled object is exactly at rest density.
-    pub fn lattice_sum(&self, particle_spacing: f32) -> f32 {
+    /// Σ over the offsets of a full cubic lattice of `particle_spacing` within the support (the
+    /// origin included) of `term(offset)`, in f64.
+    fn sum_over_lattice(&self, particle_spacing: f32, term: impl Fn(Vec3) -> f64) -> f64 {
         let reach = (self.support_radius / particle_spacing).ceil() as i32;
         let mut sum = 0.0f64;
         for i in -reach..=reach {
             for j in -reach..=reach {
                 for k in -reach..=reach {
-                    let offset = Vec3::new(i as f32, j as f32, k as f32) * particle_spacing;
-                    sum += f64::from(self.value(offset.length()));
+                    sum += term(Vec3::new(i as f32, j as f32, k as f32) * particle_spacing);
                 }
             }
         }
-        sum as f32
+        sum
+    }
+
+    /// The kernel sum Σⱼ W(xᵢ − xⱼ) over a full cubic lattice of `particle_spacing`, self
+    /// included: 1 / (the volume a lattice particle represents). Masses use it so that the
+    /// interior of a freshly sampled object is exactly at rest density.
+    pub fn lattice_sum(&self, particle_spacing: f32) -> f32 {
+        self.sum_over_lattice(particle_spacing, |offset| f64::from(self.value(offset.length()))) as f32
     }
 
     /// The response c of the pair Laplacian 2 Σⱼ Vⱼ F(rᵢⱼ) (fⱼ − fᵢ), F = −r W′(r)/(r² + ε)
@@ -113,23 +118,16 @@ impl Kernel {
     /// c holds for every direction and every quadratic field, and dividing by it makes the pair
     /// Laplacian exact there. `regularisation` is ε, m².
     pub fn pair_laplacian_lattice_response(&self, particle_spacing: f32, regularisation: f32) -> f32 {
-        let reach = (self.support_radius / particle_spacing).ceil() as i32;
         let volume = 1.0 / f64::from(self.lattice_sum(particle_spacing));
-        let mut sum = 0.0f64;
-        for i in -reach..=reach {
-            for j in -reach..=reach {
-                for k in -reach..=reach {
-                    let offset = Vec3::new(i as f32, j as f32, k as f32) * particle_spacing;
-                    let distance_squared = offset.length_squared();
-                    if distance_squared == 0.0 {
-                        continue;
-                    }
-                    let distance = distance_squared.sqrt();
-                    let shape = -f64::from(self.derivative(distance)) * f64::from(distance) / f64::from(distance_squared + regularisation);
-                    sum += volume * shape * f64::from(offset.z * offset.z);
-                }
+        let sum = self.sum_over_lattice(particle_spacing, |offset| {
+            let distance_squared = offset.length_squared();
+            if distance_squared == 0.0 {
+                return 0.0;
             }
-        }
-        sum as f32
+            let distance = distance_squared.sqrt();
+            let shape = -f64::from(self.derivative(distance)) * f64::from(distance) / f64::from(distance_squared + regularisation);
+            shape * f64::from(offset.z * offset.z)
+        });
+        (volume * sum) as f32
     }
 }

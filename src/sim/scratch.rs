@@ -19,7 +19,7 @@ pub struct Scratch {
     pub rotation: Vec<glam::Vec3>,
     /// Rigid or held particles: the rows the viscosity solve takes as given.
     pub fixed_rows: Vec<bool>,
-    /// Displacements of coincident particles ([`super::coincident::separate`]), m.
+    /// Displacements of coincident particles ([`super::coincident::displacements`]), m.
     pub displacement: Vec<glam::Vec3>,
     /// Dynamic viscosity, Pa·s.
     pub viscosity: Vec<f32>,

@@ -432,12 +432,6 @@ impl Simulation {
         &self.scratch.viscosity
     }
 
-    /// Per-particle strain rate γ̇ = sqrt(½ D:D) of the last step, 1/s (empty for Newtonian
-    /// scenes on the Weiler operator, which do not need it).
-    pub fn strain_rate(&self) -> &[f32] {
-        &self.scratch.strain_rate
-    }
-
     /// Statistics of the last finished frame (frame 1: the initial state).
     pub fn frame_stats(&self) -> &FrameStats {
         &self.frame_stats
@@ -595,10 +589,11 @@ impl Simulation {
         if motion || !self.neighbours_current {
             self.update_neighbours();
         }
-        if motion && self.separate_coincident() > 0 {
+        let closest = self.compute_density();
+        if motion && closest < coincident::COINCIDENT_FRACTION * self.settings.particle_spacing && self.separate_coincident() > 0 {
             self.update_neighbours();
+            self.compute_density();
         }
-        self.compute_density();
         if dfsph {
             self.correct_divergence();
         }
@@ -652,8 +647,10 @@ impl Simulation {
         self.neighbours_current = !self.settings.motion;
     }
 
-    /// Stage 1b: moves coincident particles apart ([`coincident`]), which no pair force can do.
-    /// Returns how many moved (then the neighbour lists are rebuilt).
+    /// Stage 2b (only when the density pass found two particles closer than
+    /// [`coincident::COINCIDENT_FRACTION`] of the spacing): moves coincident particles apart
+    /// ([`coincident`]), which no pair force can do. Returns how many moved (then the neighbour
+    /// lists and densities are redone).
     fn separate_coincident(&mut self) -> usize {
         let (fluid, _) = views(&self.particles.position, &self.particles.mass, &self.rest_density, &self.neighbourhood, &self.boundary, &self.settings.kernel, &self.settings.periodicity);
         let (id, spacing, displacement) = (&self.particles.id, self.settings.particle_spacing, &mut self.scratch.displacement);
@@ -665,11 +662,12 @@ impl Simulation {
         moved
     }
 
-    /// Stage 2: SPH density by summation with the Akinci boundary term ([`density`]).
-    fn compute_density(&mut self) {
+    /// Stage 2: SPH density by summation with the Akinci boundary term ([`density`]). Returns
+    /// the smallest fluid pair distance, m.
+    fn compute_density(&mut self) -> f32 {
         let (fluid, walls) = views(&self.particles.position, &self.particles.mass, &self.rest_density, &self.neighbourhood, &self.boundary, &self.settings.kernel, &self.settings.periodicity);
         let density = &mut self.scratch.density;
-        Self::timed(&mut self.run_times, Stage::Density, || density::compute_density(fluid, walls, density));
+        Self::timed(&mut self.run_times, Stage::Density, || density::compute_density(fluid, walls, density))
     }
 
     /// Stage 3 (DFSPH): the stiffness factors, then the divergence solve on the velocities
