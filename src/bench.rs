@@ -10,6 +10,7 @@ use crate::scene::{self, Scene, SceneSource};
 use crate::sim::{Simulation, Stage};
 
 pub mod stiff;
+pub mod usd;
 
 const DEMO_SCENE: &str = include_str!("../examples/demo.toml");
 const DEMO_BUNNY: &[u8] = include_bytes!("../examples/bunny.off");
@@ -122,6 +123,8 @@ pub struct BenchReport {
     pub stiff: Vec<stiff::StiffResult>,
     /// Level sets per frame (empty in a build without the `openvdb` feature).
     pub level_sets: Vec<LevelSetBenchResult>,
+    /// The point cache in both encodings ([`usd`]).
+    pub usd: Vec<usd::UsdBenchResult>,
 }
 
 impl BenchReport {
@@ -169,6 +172,9 @@ impl BenchReport {
                     r.mesh_faces
                 ));
             }
+        }
+        if !self.usd.is_empty() {
+            out.push_str(&usd::table(&self.usd));
         }
         out
     }
@@ -314,7 +320,9 @@ pub fn run_benchmarks(steps: u32, only: Option<&str>) -> Result<BenchReport, Err
         .collect::<Result<Vec<_>, _>>()?;
     #[cfg(not(feature = "openvdb"))]
     let level_sets = Vec::new();
+    let usd = if wanted("usd") { usd::run()? } else { Vec::new() };
     Ok(BenchReport {
+        usd,
         stiff,
         cores: std::thread::available_parallelism().map_or(1, usize::from),
         threads: rayon::current_num_threads(),

@@ -51,6 +51,27 @@ enum Command {
         #[arg(long)]
         json: bool,
     },
+    /// Renders a contact sheet of a point cache on the CPU (PNG): the level-set surface where the
+    /// stage names `.vdb` files, the particles otherwise, coloured by temperature; one panel per frame.
+    Preview {
+        /// The point cache's top-level stage (`out/melt.usd`, `.usdc` or `.usda`).
+        cache: PathBuf,
+        /// Frames, comma-separated (default: four spread over the cache).
+        #[arg(long, value_delimiter = ',')]
+        frames: Vec<i64>,
+        /// The PNG to write.
+        #[arg(long, default_value = "preview.png")]
+        out: PathBuf,
+        /// Panel width, pixels.
+        #[arg(long, default_value_t = 640)]
+        width: u32,
+        /// Panel height, pixels.
+        #[arg(long, default_value_t = 360)]
+        height: u32,
+        /// Render the particles even where the cache has level sets.
+        #[arg(long)]
+        points: bool,
+    },
     /// The reference suite (REFERENCES.md) at three or more resolutions, or with --stress the
     /// stiff and extreme suite: a table per case, a CSV, a Markdown report and a PNG plot of error
     /// against wall time. Exits 1 if any row is over its bound.
@@ -152,7 +173,27 @@ fn execute(cli: Cli) -> anyhow::Result<()> {
             Ok(())
         }
         Command::Validate { stress, cases, out, quick } => validate(stress, cases, &out, quick),
+        Command::Preview { cache, frames, out, width, height, points } => preview(&cache, frames, &out, width, height, points),
     }
+}
+
+fn preview(cache: &std::path::Path, frames: Vec<i64>, out: &std::path::Path, width: u32, height: u32, points: bool) -> anyhow::Result<()> {
+    let started = std::time::Instant::now();
+    let cache = crate::cache::PointCache::open(cache).map_err(crate::Error::from)?;
+    let frames = if frames.is_empty() {
+        let all = cache.frames();
+        let picks: Vec<i64> = (0..4).filter_map(|k| all.get(k * all.len().saturating_sub(1) / 3).copied()).collect();
+        let mut picks = picks;
+        picks.dedup();
+        picks
+    } else {
+        frames
+    };
+    let options = crate::preview::PreviewOptions { frames: frames.clone(), panel_width: width, panel_height: height, points_only: points, ..Default::default() };
+    let image = crate::preview::render_contact_sheet(&cache, &options).map_err(crate::Error::from)?;
+    image.write_png(out).map_err(crate::Error::from)?;
+    println!("wrote {} ({}×{}, frames {:?}) in {:.1} s", out.display(), image.width, image.height, frames, started.elapsed().as_secs_f64());
+    Ok(())
 }
 
 fn validate(stress: bool, cases: Vec<crate::validate::Case>, out: &std::path::Path, quick: bool) -> anyhow::Result<()> {

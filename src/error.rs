@@ -16,6 +16,12 @@ pub enum Error {
     /// An output could not be written.
     #[error(transparent)]
     Export(#[from] crate::export::ExportError),
+    /// A point cache could not be read back.
+    #[error(transparent)]
+    Cache(#[from] crate::cache::CacheError),
+    /// A preview could not be rendered or written.
+    #[error(transparent)]
+    Preview(#[from] crate::preview::PreviewError),
     /// The reference or stress suite could not run or write its report.
     #[error(transparent)]
     Validate(#[from] crate::validate::ValidateError),
@@ -27,7 +33,7 @@ impl Error {
         match self {
             Error::Scene(_) | Error::Mesh(_) => true,
             Error::Sim(e) => !matches!(e, crate::sim::SimError::Unstable { .. } | crate::sim::SimError::Threads { .. }),
-            Error::Export(_) => true,
+            Error::Export(_) | Error::Cache(_) | Error::Preview(_) => true,
             Error::Validate(e) => matches!(e, crate::validate::ValidateError::Write { .. }),
         }
     }

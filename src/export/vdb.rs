@@ -479,7 +479,7 @@ impl SurfaceExport {
                 if spec.temperature {
                     fields.push(super::VolumeField::Temperature);
                 }
-                stage.declare_volume(&fields)?;
+                stage.declare_volume(&fields, (settings.particle_radius + HALF_WIDTH_VOXELS * settings.voxel_size) as f32)?;
                 Some(writer)
             }
             None => None,

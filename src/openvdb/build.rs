@@ -3,6 +3,7 @@
 
 fn main() {
     println!("cargo:rerun-if-changed=cpp/shim.cpp");
+    println!("cargo:rerun-if-changed=cpp/read.cpp");
     cc::Build::new()
         .cpp(true)
         .std("c++17")
@@ -10,6 +11,7 @@ fn main() {
         .debug(false)
         .warnings(false)
         .file("cpp/shim.cpp")
+        .file("cpp/read.cpp")
         .compile("viscomelt_openvdb_shim");
     for lib in ["openvdb", "tbb", "Imath-3_1"] {
         println!("cargo:rustc-link-lib=dylib={lib}");

@@ -459,14 +459,15 @@ pub struct HeatSourceSpec {
 pub struct OutputSettings {
     /// Output directory, relative to the working directory.
     pub dir: PathBuf,
-    /// USD point cache file name inside `dir`.
+    /// USD point cache file name inside `dir`: `.usd` (default `melt.usd`) or `.usdc` write the crate
+    /// format, `.usda` text.
     pub usd: String,
     /// Extra per-point data; computed only if listed.
     pub attributes: Vec<PointAttribute>,
     /// OpenVDB level sets (needs the `openvdb` build feature).
     pub vdb: Option<VdbSpec>,
-    /// Surface mesh stage (needs the `openvdb` build feature): `mesh = "surface.usda"` or
-    /// `mesh = { file = "surface.usda", adaptivity = 0.0 }`.
+    /// Surface mesh stage (needs the `openvdb` build feature): `mesh = "surface.usd"` or
+    /// `mesh = { file = "surface.usd", adaptivity = 0.0 }` (`.usda` for text).
     pub mesh: Option<MeshSpec>,
     /// JSON-lines file of per-frame statistics inside `dir`.
     pub stats: Option<String>,
@@ -476,7 +477,7 @@ impl Default for OutputSettings {
     fn default() -> Self {
         Self {
             dir: PathBuf::from("out"),
-            usd: "melt.usda".to_owned(),
+            usd: "melt.usd".to_owned(),
             attributes: vec![PointAttribute::Velocity, PointAttribute::Temperature, PointAttribute::Phase],
             vdb: None,
             mesh: None,
@@ -552,7 +553,7 @@ pub enum SmoothingFilter {
 /// `[output] mesh`: the surface mesh stage.
 #[derive(Debug, Clone, Serialize, PartialEq)]
 pub struct MeshSpec {
-    /// Stage file name inside `[output] dir` (`.usda`).
+    /// Stage file name inside `[output] dir` (`.usd`/`.usdc` crate, `.usda` text).
     pub file: String,
     /// `volumeToMesh` adaptivity in [0, 1]: 0 gives uniform quads, larger merges flat regions.
     pub adaptivity: f64,
@@ -560,7 +561,7 @@ pub struct MeshSpec {
 
 impl Default for MeshSpec {
     fn default() -> Self {
-        Self { file: "surface.usda".to_owned(), adaptivity: 0.0 }
+        Self { file: "surface.usd".to_owned(), adaptivity: 0.0 }
     }
 }
 
@@ -584,7 +585,7 @@ impl<'de> Deserialize<'de> for MeshSpec {
         impl<'de> serde::de::Visitor<'de> for Visitor {
             type Value = MeshSpec;
             fn expecting(&self, f: &mut std::fmt::Formatter) -> std::fmt::Result {
-                f.write_str("a file name such as \"surface.usda\" or a table { file, adaptivity }")
+                f.write_str("a file name such as \"surface.usd\" or a table { file, adaptivity }")
             }
             fn visit_str<E: serde::de::Error>(self, file: &str) -> Result<MeshSpec, E> {
                 Ok(MeshSpec { file: file.to_owned(), ..MeshSpec::default() })

@@ -207,12 +207,8 @@ impl Scene {
         if output.usd.trim().is_empty() {
             return Err(check.fail("[output]", "usd", "needs a file name"));
         }
-        if !output.usd.ends_with(".usda") {
-            return Err(check.fail(
-                "[output]",
-                "usd",
-                format!("the solver writes text USD (.usda); got {:?} (the Python package writes .usdc through usd-core)", output.usd),
-            ));
+        if crate::usd::Encoding::for_file_name(&output.usd).is_none() || output.usd.starts_with('.') {
+            return Err(check.fail("[output]", "usd", format!("needs a .usd or .usdc (crate) or .usda (text) file name, got {:?}", output.usd)));
         }
         #[cfg(not(feature = "openvdb"))]
         {
@@ -271,11 +267,12 @@ impl Checker<'_> {
             return Err(self.fail(table, "smoothing", format!("at most 100 passes, got {}", spec.smoothing)));
         }
         if let Some(mesh) = &output.mesh {
-            if !mesh.file.ends_with(".usda") || mesh.file.len() <= 5 || mesh.file.contains(['/', '\\', '@']) {
-                return Err(self.fail("[output]", "mesh", format!("needs a .usda file name inside [output] dir, got {:?}", mesh.file)));
+            let stem = |name: &str| name.rsplit_once('.').map_or(name.to_owned(), |(stem, _)| stem.to_owned());
+            if crate::usd::Encoding::for_file_name(&mesh.file).is_none() || mesh.file.starts_with('.') || mesh.file.contains(['/', '\\', '@']) {
+                return Err(self.fail("[output]", "mesh", format!("needs a .usd, .usdc or .usda file name inside [output] dir, got {:?}", mesh.file)));
             }
-            if mesh.file == output.usd {
-                return Err(self.fail("[output]", "mesh", format!("{:?} is already the point cache ([output] usd)", mesh.file)));
+            if stem(&mesh.file) == stem(&output.usd) {
+                return Err(self.fail("[output]", "mesh", format!("{:?} has the point cache's name ([output] usd = {:?}): their clips would share a folder", mesh.file, output.usd)));
             }
             self.finite("[output] mesh", "adaptivity", mesh.adaptivity)?;
             if !(0.0..=1.0).contains(&mesh.adaptivity) {

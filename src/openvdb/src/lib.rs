@@ -11,6 +11,9 @@ use std::ffi::{CString, c_char, c_int};
 use std::path::Path;
 use std::ptr::NonNull;
 
+mod read;
+pub use read::read_level_set_mesh;
+
 mod ffi {
     use std::ffi::{c_char, c_int};
 

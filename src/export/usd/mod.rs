@@ -1,23 +1,27 @@
-//! USD point cache: one `UsdGeom.Points` prim per object, written as text (`.usda`) value clips so that a
-//! run killed at any moment leaves a cache that opens and holds every finished frame (DESIGN §5).
+//! USD point cache: one `UsdGeom.Points` prim per object, written as value clips so that a run killed
+//! at any moment leaves a cache that opens and holds every finished frame (DESIGN §5), in either
+//! encoding: text (`.usda`) or the binary crate format (`.usdc`, and `.usd`, the default, as crate).
 //!
 //! # Layout on disk
 //!
-//! For a stage path `out/melt.usda`:
+//! For a stage path `out/melt.usd` (crate; a `.usda` stage has `.usda` clips):
 //!
 //! ```text
-//! out/melt.usda                         top-level stage: metadata, /World, one Points prim per object,
+//! out/melt.usd                          top-level stage: metadata, /World, one Points prim per object,
 //!                                       attribute declarations and the clip metadata (rewritten per frame)
-//! out/melt.frames/melt.manifest.usda    clip manifest: which attributes the clips hold (written once)
-//! out/melt.frames/melt.0001.usda        one value clip per finished frame: that frame's time samples
-//! out/melt.frames/melt.0002.usda        of every object's prim (frame number zero-padded to 4 digits)
+//! out/melt.frames/melt.manifest.usdc    clip manifest: which attributes the clips hold (written once)
+//! out/melt.frames/melt.0001.usdc        one value clip per finished frame: that frame's time samples
+//! out/melt.frames/melt.0002.usdc        of every object's prim (frame number zero-padded to 4 digits)
 //! ...
 //! ```
 //!
+//! Each layer is described once as a [`crate::usd::Layer`] and written by the stage's
+//! [`crate::usd::Encoding`]; [`clips`] holds the layout both this writer and the surface mesh stage use.
+//!
 //! # Why value clips, and why it survives SIGKILL
 //!
-//! A single `.usda` holding all time samples would have to be rewritten (or appended to and left without its
-//! closing braces) on every frame; a kill mid-write would leave a file that does not parse. Instead every
+//! A single layer holding all time samples would have to be rewritten (or appended to and left without
+//! its closing braces) on every frame; a kill mid-write would leave a file that does not parse. Instead every
 //! frame goes to its own small layer, and the top-level stage only *lists* the finished ones. Every file is
 //! written to a temporary file in the same directory (`.<file name>.tmp`, a name that matches no clip
 //! pattern), flushed, `fsync`ed, and renamed over its target, which is atomic on POSIX file systems. The
@@ -43,34 +47,30 @@
 //! metadata) lives in the top-level stage.
 //!
 //! Reading costs: opening the stage opens no clip; `attr.Get(t)` opens only the clip active at `t`;
-//! `attr.GetTimeSamples()` opens and parses every clip (USD has to ask each one), about 1.2 s for ten
-//! 100k-point frames in usd-core 26.11 on this machine.
+//! `attr.GetTimeSamples()` opens and parses every clip (USD has to ask each one).
 //!
 //! # Values
 //!
-//! Floats are written with Rust's shortest round-trip formatting (`{}`, or `{:e}` for magnitudes below
-//! 1e-5 or from 1e15 up, which keeps strings short and keeps the usda parser from reading a huge integer
-//! literal). usd-core parses a number to `double` (correctly rounded) and then casts it to `float`; that
-//! double rounding gives back the wrong neighbour for exactly one f32 magnitude's shortest text
-//! (±7.038531e-26), which `write_f32` detects and writes with more digits. The unit test
-//! `f32_text_round_trips_through_f64` checks the round trip on sampled values; the `#[ignore]`d test next
-//! to it sweeps all 2³² patterns (about 9 minutes on 2 cores in release).
-//! Non-finite values are never written: [`UsdCacheWriter::write_frame`] returns [`UsdError::NonFinite`]
-//! and writes nothing for that frame.
-//!
-//! This file is self-contained (std, glam, thiserror) so that it can be built and tested on its own.
+//! `widths` (one per point, interpolation `vertex`) is the particle spacing; `primvars:temperature` and
+//! `primvars:phase` have interpolation `vertex` (one value per point, as `UsdGeom.PrimvarsAPI` and
+//! Hydra read per-point data). `extent` is the points' bounds expanded by half the width. The volume's
+//! `extent` (time-sampled in the top-level stage, one sample per frame with a `.vdb` file) is the union
+//! of every object's point bounds expanded by the padding given to [`UsdCacheWriter::declare_volume`]:
+//! the particle radius plus the narrow band's half width, which bounds every active voxel the
+//! rasteriser can set (a conservative bound, not the level set's own bounding box). Non-finite values
+//! are never written: [`UsdCacheWriter::write_frame`] returns [`UsdError::NonFinite`] and writes nothing
+//! for that frame. Float text is described in [`crate::usd::text`].
 
+pub(crate) mod clips;
+
+use std::borrow::Cow;
 use std::collections::HashSet;
-use std::fmt::Write as _;
-use std::fs::{self, File};
-use std::io::{self, BufWriter, Write};
 use std::path::{Path, PathBuf};
 
 use glam::Vec3;
 
-/// The one clip set this writer authors on `/World`. `default` is the set `UsdClipsAPI` reads and writes
-/// when no set name is given.
-const CLIP_SET: &str = "default";
+use crate::usd::{Attribute, Encoding, Layer, Prim, Property, Value};
+use clips::ClipLayout;
 
 /// Errors of the USD point-cache writer. Every variant names the file it was writing (or would have
 /// written), so a message alone tells the user where the problem is.
@@ -240,16 +240,11 @@ pub struct PointsFrame<'a> {
     pub phase: Option<&'a [f32]>,
 }
 
-/// Writes a crash-safe USD point cache: a small top-level `.usda` plus one value-clip layer per frame
+/// Writes a crash-safe USD point cache: a small top-level stage plus one value-clip layer per frame
 /// (see the module docs for the layout and the write order).
 #[derive(Debug)]
 pub struct UsdCacheWriter {
-    /// The top-level stage, as given to `create`.
-    path: PathBuf,
-    /// `<dir>/<stem>.frames`.
-    frames_dir: PathBuf,
-    /// The stage's file name without extension (`melt`); clips are `<stem>.<####>.usda`.
-    stem: String,
+    layout: ClipLayout,
     settings: StageSettings,
     /// Sanitised, unique prim names, in `object_names` order.
     prim_names: Vec<String>,
@@ -266,8 +261,10 @@ struct VolumeSequence {
     prim_name: String,
     /// Grid names in the files (`surface`, optionally `temperature`), each with its field class.
     fields: Vec<VolumeField>,
-    /// `(frame, path relative to the stage)` of every finished frame that has a file.
-    files: Vec<(i64, String)>,
+    /// How far the level set can reach past the particle centres, m.
+    padding: f32,
+    /// `(frame, path relative to the stage, extent)` of every finished frame that has a file.
+    files: Vec<(i64, String, [Vec3; 2])>,
 }
 
 /// A grid of the `.vdb` files and its `OpenVDBAsset.fieldClass`.
@@ -296,89 +293,34 @@ impl VolumeField {
     }
 }
 
-/// A prim the top-level stage declares under `/World`. The stage is rendered from a list of these, so a
-/// later exporter adds a variant here and an arm in `render_world_child` without touching the clip logic.
-///
-/// The `Volume`'s `filePath` samples live directly in the top-level stage (rewritten every frame
-/// anyway, and local opinions there are stronger than clip values); since the manifest does not list
-/// `filePath`, the clip set on `/World` does not affect it.
-#[derive(Debug, Clone, Copy)]
-enum WorldChild<'a> {
-    /// A `UsdGeom.Points` prim whose time samples come from the clips.
-    Points {
-        /// Sanitised prim name.
-        name: &'a str,
-        /// The object's name as given in the settings (kept in `customData` when it differs).
-        source_name: &'a str,
-    },
-    /// A `UsdVol.Volume` over the per-frame `.vdb` files.
-    Volume(&'a VolumeSequence),
-}
-
 impl UsdCacheWriter {
-    /// Starts a cache at `path` (e.g. `out/melt.usda`; the extension must be `.usda` or `.usd`, the
-    /// content is text either way).
+    /// Starts a cache at `path` (e.g. `out/melt.usd`): `.usda` writes text, `.usdc` and `.usd` the crate
+    /// format, for the stage and all its clips.
     ///
     /// Creates the stage's directory and `<stem>.frames/` next to it, atomically replaces the top-level
     /// stage with one that has no frames yet (so the stage opens at once, and any previous run's stage
-    /// no longer points at old clips), then removes stale clip layers and temporary files of a previous run
-    /// of the same name, and writes the clip manifest. Errors name the directory or file that could not be
-    /// created or written.
+    /// no longer points at old clips), then removes stale clip layers (of either encoding) and temporary
+    /// files of a previous run of the same name, and writes the clip manifest. Errors name the directory
+    /// or file that could not be created or written.
     pub fn create(path: &Path, settings: StageSettings) -> Result<Self, UsdError> {
-        let invalid = |reason: String| UsdError::InvalidSettings {
-            path: path.to_path_buf(),
-            reason,
-        };
+        let invalid = |reason: String| UsdError::InvalidSettings { path: path.to_path_buf(), reason };
         if !(settings.fps.is_finite() && settings.fps > 0.0) {
-            return Err(invalid(format!(
-                "fps must be a finite number above 0, got {}",
-                settings.fps
-            )));
+            return Err(invalid(format!("fps must be a finite number above 0, got {}", settings.fps)));
         }
-        let file_name = path
-            .file_name()
-            .and_then(|n| n.to_str())
-            .ok_or_else(|| invalid("the stage path must end in a UTF-8 file name".into()))?;
-        let stem = match file_name.rsplit_once('.') {
-            Some((stem, "usda" | "usd")) if !stem.is_empty() => stem,
-            _ => {
-                return Err(invalid(format!(
-                    "the stage file name `{file_name}` must end in .usda or .usd (this writer writes text)"
-                )));
-            }
-        };
-        if stem.chars().any(|c| c == '@' || c.is_control()) {
-            return Err(invalid(format!(
-                "the stage file name `{file_name}` must not contain `@` or control characters"
-            )));
+        if settings.object_names.iter().any(String::is_empty) {
+            return Err(invalid("an object name is empty".into()));
         }
-        for name in &settings.object_names {
-            if name.is_empty() {
-                return Err(invalid("an object name is empty".into()));
-            }
-        }
-
-        let dir = match path.parent() {
-            Some(p) if !p.as_os_str().is_empty() => p.to_path_buf(),
-            _ => PathBuf::from("."),
-        };
-        create_dir(&dir)?;
-        let frames_dir = dir.join(format!("{stem}.frames"));
-        create_dir(&frames_dir)?;
-
-        let writer = Self {
-            path: path.to_path_buf(),
-            frames_dir,
-            stem: stem.to_owned(),
-            prim_names: unique_identifiers(&settings.object_names),
-            settings,
-            frames: Vec::new(),
-            volume: None,
-        };
-        writer.write_stage(&writer.frames)?;
-        writer.remove_stale_files()?;
-        write_atomic(&writer.manifest_path(), |w| writer.render_manifest(w))?;
+        let layout = ClipLayout::create(path)?;
+        let writer = Self { layout, prim_names: unique_identifiers(&settings.object_names), settings, frames: Vec::new(), volume: None };
+        writer.write_stage(&writer.frames, None)?;
+        writer.layout.remove_stale_files()?;
+        writer.layout.write(&writer.layout.manifest_path(), &writer.manifest())?;
         Ok(writer)
+    }
+
+    /// The encoding of the stage and its clips.
+    pub fn encoding(&self) -> Encoding {
+        self.layout.encoding
     }
 
     /// Writes frame `frame`: one entry of `objects` per object, in `object_names` order.
@@ -386,7 +328,7 @@ impl UsdCacheWriter {
     /// Everything is checked before anything is written (object count, array lengths, requested
     /// attributes present, all values finite, phase in [0, 1], width > 0, frame after the previous one and
     /// not before `start_frame`); on such an error nothing on disk changes. Then the frame's clip layer
-    /// `<stem>.frames/<stem>.<####>.usda` lands atomically, holding time samples of `points`, `ids`,
+    /// `<stem>.frames/<stem>.<####>.<e>` lands atomically, holding time samples of `points`, `ids`,
     /// `widths`, `extent` (bounds of the points expanded by half the width) and the requested attributes,
     /// and the top-level stage is rewritten atomically with `endTimeCode = frame` and clip metadata that
     /// covers every finished frame. On an I/O error (disk full, ...) the stage on disk still describes the
@@ -398,83 +340,67 @@ impl UsdCacheWriter {
     /// Declares a `UsdVol.Volume` prim (named `surface`, or `surface_2`... if an object has that
     /// name) with one `OpenVDBAsset` per field, and rewrites the stage. Frames written afterwards
     /// with [`UsdCacheWriter::write_frame_with_volume`] add their `.vdb` file to every field's
-    /// time-sampled `filePath`.
-    pub fn declare_volume(&mut self, fields: &[VolumeField]) -> Result<(), UsdError> {
+    /// time-sampled `filePath`, and a sample of the volume's `extent`: the points' bounds expanded by
+    /// `padding` (m; the particle radius plus the narrow band's half width bounds the level set).
+    pub fn declare_volume(&mut self, fields: &[VolumeField], padding: f32) -> Result<(), UsdError> {
+        if !(padding.is_finite() && padding >= 0.0) {
+            return Err(UsdError::InvalidSettings { path: self.layout.stage.clone(), reason: format!("volume padding must be finite and at least 0, got {padding}") });
+        }
         let mut names = self.settings.object_names.clone();
         names.push("surface".to_owned());
         let prim_name = unique_identifiers(&names).pop().unwrap_or_else(|| "surface".to_owned());
-        self.volume = Some(VolumeSequence { prim_name, fields: fields.to_vec(), files: Vec::new() });
-        self.write_stage(&self.frames)
+        self.volume = Some(VolumeSequence { prim_name, fields: fields.to_vec(), padding, files: Vec::new() });
+        self.write_stage(&self.frames, None)
     }
 
     /// [`UsdCacheWriter::write_frame`], and, with `volume_file` (the frame's `.vdb`, relative to the
     /// stage's directory, already complete on disk), a `filePath` time sample of the declared volume.
     /// The stage names the file only once it and the frame's clip have landed.
-    pub fn write_frame_with_volume(
-        &mut self,
-        frame: i64,
-        objects: &[PointsFrame<'_>],
-        volume_file: Option<&str>,
-    ) -> Result<(), UsdError> {
-        let order_error = |reason: String| UsdError::FrameOrder {
-            path: self.path.clone(),
-            frame,
-            reason,
-        };
+    pub fn write_frame_with_volume(&mut self, frame: i64, objects: &[PointsFrame<'_>], volume_file: Option<&str>) -> Result<(), UsdError> {
+        let order_error = |reason: String| UsdError::FrameOrder { path: self.layout.stage.clone(), frame, reason };
         if frame < self.settings.start_frame {
-            return Err(order_error(format!(
-                "it is before the start frame {}",
-                self.settings.start_frame
-            )));
+            return Err(order_error(format!("it is before the start frame {}", self.settings.start_frame)));
         }
         if let Some(&last) = self.frames.last()
             && frame <= last
         {
-            return Err(order_error(format!(
-                "frames must be strictly increasing and frame {last} was already written"
-            )));
+            return Err(order_error(format!("frames must be strictly increasing and frame {last} was already written")));
         }
-        let clip_path = self.clip_path(frame);
+        let clip_path = self.layout.clip_path(frame);
         if objects.len() != self.prim_names.len() {
-            return Err(UsdError::ObjectCount {
-                path: clip_path,
-                expected: self.prim_names.len(),
-                found: objects.len(),
-            });
+            return Err(UsdError::ObjectCount { path: clip_path, expected: self.prim_names.len(), found: objects.len() });
         }
         let mut extents = Vec::with_capacity(objects.len());
         for (object, name) in objects.iter().zip(&self.settings.object_names) {
             extents.push(self.check_object(&clip_path, name, object)?);
         }
-
         if volume_file.is_some() && self.volume.is_none() {
-            return Err(UsdError::InvalidSettings {
-                path: self.path.clone(),
-                reason: "a volume file was given but no volume was declared".into(),
-            });
+            return Err(UsdError::InvalidSettings { path: self.layout.stage.clone(), reason: "a volume file was given but no volume was declared".into() });
         }
         if let Some(file) = volume_file
             && (file.contains('@') || file.is_empty())
         {
-            return Err(UsdError::InvalidSettings {
-                path: self.path.clone(),
-                reason: format!("volume file {file:?} cannot be an asset path"),
-            });
+            return Err(UsdError::InvalidSettings { path: self.layout.stage.clone(), reason: format!("volume file {file:?} cannot be an asset path") });
         }
+        let volume_sample = match (&self.volume, volume_file) {
+            (Some(volume), Some(file)) => {
+                let pad = Vec3::splat(volume.padding);
+                let (lo, hi) = objects.iter().flat_map(|o| o.positions).fold((Vec3::INFINITY, Vec3::NEG_INFINITY), |(lo, hi), &p| (lo.min(p), hi.max(p)));
+                let bounds = if lo.cmple(hi).all() { [lo - pad, hi + pad] } else { [Vec3::ZERO; 2] };
+                if !(bounds[0].is_finite() && bounds[1].is_finite()) {
+                    return Err(UsdError::NonFinite { path: self.layout.stage.clone(), object: volume.prim_name.clone(), attribute: "extent", index: 0, value: f32::INFINITY });
+                }
+                Some((frame, file.to_owned(), bounds))
+            }
+            _ => None,
+        };
 
-        write_atomic(&clip_path, |w| {
-            self.render_clip(w, frame, objects, &extents)
-        })?;
+        self.layout.write(&clip_path, &self.clip(frame, objects, &extents))?;
         let mut frames = self.frames.clone();
         frames.push(frame);
-        if let (Some(volume), Some(file)) = (self.volume.as_mut(), volume_file) {
-            volume.files.push((frame, file.to_owned()));
-        }
-        if let Err(e) = self.write_stage(&frames) {
-            if let (Some(volume), Some(_)) = (self.volume.as_mut(), volume_file) {
-                volume.files.pop();
-            }
-            return Err(e);
+        self.write_stage(&frames, volume_sample.as_ref())?;
+        if let (Some(volume), Some(sample)) = (self.volume.as_mut(), volume_sample) {
+            volume.files.push(sample);
         }
         self.frames = frames;
         Ok(())
@@ -487,7 +413,7 @@ impl UsdCacheWriter {
 
     /// The top-level stage's path, as given to [`UsdCacheWriter::create`].
     pub fn path(&self) -> &Path {
-        &self.path
+        &self.layout.stage
     }
 
     /// The prim names under `/World`, in `object_names` order (sanitised and made unique), so a caller
@@ -496,69 +422,23 @@ impl UsdCacheWriter {
         &self.prim_names
     }
 
-    /// `<dir>/<stem>.frames/<stem>.<frame:04>.usda`.
-    fn clip_path(&self, frame: i64) -> PathBuf {
-        self.frames_dir.join(self.clip_file_name(frame))
-    }
-
-    fn clip_file_name(&self, frame: i64) -> String {
-        format!("{}.{frame:04}.usda", self.stem)
-    }
-
-    fn manifest_path(&self) -> PathBuf {
-        self.frames_dir.join(format!("{}.manifest.usda", self.stem))
-    }
-
-    /// The frames directory's name relative to the top-level stage, for asset paths.
-    fn frames_dir_name(&self) -> String {
-        format!("{}.frames", self.stem)
-    }
-
     /// Validates one object's frame data; returns its extent (min, max).
-    fn check_object(
-        &self,
-        clip_path: &Path,
-        name: &str,
-        object: &PointsFrame<'_>,
-    ) -> Result<(Vec3, Vec3), UsdError> {
+    fn check_object(&self, clip_path: &Path, name: &str, object: &PointsFrame<'_>) -> Result<(Vec3, Vec3), UsdError> {
         let attrs = self.settings.attributes;
         let n = object.positions.len();
         let length = |attribute: &'static str, found: usize| {
-            if found == n {
-                Ok(())
-            } else {
-                Err(UsdError::LengthMismatch {
-                    path: clip_path.to_path_buf(),
-                    object: name.to_owned(),
-                    attribute,
-                    expected: n,
-                    found,
-                })
-            }
+            if found == n { Ok(()) } else { Err(UsdError::LengthMismatch { path: clip_path.to_path_buf(), object: name.to_owned(), attribute, expected: n, found }) }
         };
-        let missing = |attribute: &'static str| UsdError::MissingAttribute {
-            path: clip_path.to_path_buf(),
-            object: name.to_owned(),
-            attribute,
-        };
-        let non_finite = |attribute: &'static str, index: usize, value: f32| UsdError::NonFinite {
+        let missing = |attribute: &'static str| UsdError::MissingAttribute { path: clip_path.to_path_buf(), object: name.to_owned(), attribute };
+        let non_finite = |attribute: &'static str, index: usize, value: f32| UsdError::NonFinite { path: clip_path.to_path_buf(), object: name.to_owned(), attribute, index, value };
+        let out_of_range = |attribute: &'static str, index: usize, value: f32, range: &'static str| UsdError::OutOfRange {
             path: clip_path.to_path_buf(),
             object: name.to_owned(),
             attribute,
             index,
             value,
+            range,
         };
-        let out_of_range =
-            |attribute: &'static str, index: usize, value: f32, range: &'static str| {
-                UsdError::OutOfRange {
-                    path: clip_path.to_path_buf(),
-                    object: name.to_owned(),
-                    attribute,
-                    index,
-                    value,
-                    range,
-                }
-            };
 
         length("ids", object.ids.len())?;
         if !object.width.is_finite() {
@@ -574,9 +454,7 @@ impl UsdCacheWriter {
             check_vec3s("velocities", v, &non_finite)?;
         }
         if attrs.temperature {
-            let t = object
-                .temperature
-                .ok_or_else(|| missing("primvars:temperature"))?;
+            let t = object.temperature.ok_or_else(|| missing("primvars:temperature"))?;
             length("primvars:temperature", t.len())?;
             if let Some(i) = t.iter().position(|x| !x.is_finite()) {
                 return Err(non_finite("primvars:temperature", i, t[i]));
@@ -601,176 +479,61 @@ impl UsdCacheWriter {
         let half = Vec3::splat(0.5 * object.width);
         let (lo, hi) = (lo - half, hi + half);
         if n > 0 && !(lo.is_finite() && hi.is_finite()) {
-            let value = if lo.is_finite() {
-                hi.max_element()
-            } else {
-                lo.min_element()
-            };
+            let value = if lo.is_finite() { hi.max_element() } else { lo.min_element() };
             return Err(non_finite("extent", 0, value));
         }
         Ok((lo, hi))
     }
 
-    /// Removes `<stem>.<frame>.usda` clips and `.<name>.tmp` files left by a previous run of the same
-    /// name (in the frames directory, and the stage's own temp file next to it).
-    fn remove_stale_files(&self) -> Result<(), UsdError> {
-        let read_error = |error| UsdError::Io {
-            path: self.frames_dir.clone(),
-            error,
-        };
-        let stage_tmp = temp_path(&self.path);
-        if stage_tmp.exists() {
-            fs::remove_file(&stage_tmp).map_err(|error| UsdError::Io {
-                path: stage_tmp.clone(),
-                error,
-            })?;
-        }
-        let clip_prefix = format!("{}.", self.stem);
-        let tmp_prefix = format!(".{}.", self.stem);
-        for entry in fs::read_dir(&self.frames_dir).map_err(read_error)? {
-            let entry = entry.map_err(read_error)?;
-            let file_name = entry.file_name();
-            let Some(file_name) = file_name.to_str() else {
-                continue;
-            };
-            let is_clip = file_name
-                .strip_prefix(&clip_prefix)
-                .and_then(|rest| rest.strip_suffix(".usda"))
-                .is_some_and(is_frame_number);
-            let is_tmp = file_name.starts_with(&tmp_prefix) && file_name.ends_with(".tmp");
-            if is_clip || is_tmp {
-                let path = entry.path();
-                fs::remove_file(&path).map_err(|error| UsdError::Io { path, error })?;
-            }
-        }
-        Ok(())
-    }
-
-    /// The prims under `/World`, in order. Extend this list (and `WorldChild`) for new exporters.
-    fn world_children(&self) -> Vec<WorldChild<'_>> {
-        let mut children: Vec<WorldChild<'_>> = self
-            .prim_names
-            .iter()
-            .zip(&self.settings.object_names)
-            .map(|(name, source_name)| WorldChild::Points { name, source_name })
-            .collect();
-        if let Some(volume) = &self.volume {
-            children.push(WorldChild::Volume(volume));
-        }
-        children
-    }
-
     /// Atomically rewrites the top-level stage covering `frames` (which may be empty: no clips, no time
-    /// range, the stage still opens).
-    fn write_stage(&self, frames: &[i64]) -> Result<(), UsdError> {
-        let text = self.render_stage(frames);
-        write_atomic(&self.path, |w| w.write_all(text.as_bytes()))
+    /// range, the stage still opens), with `volume_sample` added to the volume's samples.
+    fn write_stage(&self, frames: &[i64], volume_sample: Option<&(i64, String, [Vec3; 2])>) -> Result<(), UsdError> {
+        self.layout.write(&self.layout.stage, &self.stage(frames, volume_sample))
     }
 
-    /// The top-level stage's text. `startTimeCode`/`endTimeCode` and the clip set appear with the first
+    /// The top-level stage. `startTimeCode`/`endTimeCode` and the clip set appear with the first
     /// finished frame; `endTimeCode` is the last finished frame.
-    fn render_stage(&self, frames: &[i64]) -> String {
-        let s = &self.settings;
-        let mut out = String::with_capacity(4096 + 64 * frames.len());
-        // `write!` into a String cannot fail.
-        let _ = writeln!(out, "#usda 1.0\n(");
-        out.push_str("    defaultPrim = \"World\"\n");
-        let _ = writeln!(
-            out,
-            "    doc = \"viscomelt point cache: {} finished frame(s), one value clip per frame in {}/\"",
-            frames.len(),
-            escape_string(&self.frames_dir_name())
-        );
+    fn stage(&self, frames: &[i64], volume_sample: Option<&(i64, String, [Vec3; 2])>) -> Layer<'_> {
+        let fps = self.settings.fps;
+        let doc = format!("viscomelt point cache: {} finished frame(s), one value clip per frame in {}/", frames.len(), self.layout.frames_dir_name());
+        let mut metadata = vec![("defaultPrim", Value::Token("World".into())), ("documentation", Value::String(doc.into()))];
         if let Some(&last) = frames.last() {
-            let _ = writeln!(out, "    endTimeCode = {last}");
+            metadata.push(("endTimeCode", Value::Double(last as f64)));
         }
-        let _ = writeln!(out, "    framesPerSecond = {}", s.fps);
-        out.push_str("    metersPerUnit = 1\n");
+        metadata.push(("framesPerSecond", Value::Double(fps)));
+        metadata.push(("metersPerUnit", Value::Double(1.0)));
         if !frames.is_empty() {
-            let _ = writeln!(out, "    startTimeCode = {}", s.start_frame);
+            metadata.push(("startTimeCode", Value::Double(self.settings.start_frame as f64)));
         }
-        let _ = writeln!(out, "    timeCodesPerSecond = {}", s.fps);
-        out.push_str("    upAxis = \"Z\"\n)\n\n");
+        metadata.push(("timeCodesPerSecond", Value::Double(fps)));
+        metadata.push(("upAxis", Value::Token("Z".into())));
 
-        out.push_str("def Xform \"World\"");
+        let mut world = Prim::def("Xform", "World");
         if !frames.is_empty() {
-            self.render_clip_set(&mut out, frames);
+            world.metadata.push(("clips", self.layout.clip_set(frames)));
         }
-        out.push_str("\n{\n");
-        for (i, child) in self.world_children().into_iter().enumerate() {
-            if i > 0 {
-                out.push('\n');
+        for (name, source_name) in self.prim_names.iter().zip(&self.settings.object_names) {
+            let mut points = Prim::def("Points", name.as_str());
+            if name != source_name {
+                points.metadata.push(("customData", Value::Dictionary(vec![("sourceName".into(), Value::String(source_name.as_str().into()))])));
             }
-            self.render_world_child(&mut out, child);
+            points.properties = self.point_attributes().into_iter().map(|(type_name, attr, vertex)| {
+                let a = Attribute::declare(attr, type_name);
+                Property::Attribute(if vertex { a.with_metadata("interpolation", Value::Token("vertex".into())) } else { a })
+            }).collect();
+            world.children.push(points);
         }
-        out.push_str("}\n");
-        out
-    }
-
-    /// The `clips` prim metadata on `/World` (explicit form; see the module docs for why not templates).
-    fn render_clip_set(&self, out: &mut String, frames: &[i64]) {
-        let dir = escape_asset(&self.frames_dir_name());
-        let manifest = escape_asset(&format!("{}.manifest.usda", self.stem));
-        out.push_str(" (\n    clips = {\n");
-        let _ = writeln!(out, "        dictionary {CLIP_SET} = {{");
-        out.push_str("            double2[] active = [");
-        for (i, f) in frames.iter().enumerate() {
-            let sep = if i > 0 { ", " } else { "" };
-            let _ = write!(out, "{sep}({f}, {i})");
+        if let Some(volume) = &self.volume {
+            world.children.push(volume_prim(volume, volume_sample));
         }
-        out.push_str("]\n            asset[] assetPaths = [");
-        for (i, &f) in frames.iter().enumerate() {
-            let sep = if i > 0 { ", " } else { "" };
-            let clip = escape_asset(&self.clip_file_name(f));
-            let _ = write!(out, "{sep}@./{dir}/{clip}@");
-        }
-        let _ = writeln!(
-            out,
-            "]\n            asset manifestAssetPath = @./{dir}/{manifest}@"
-        );
-        out.push_str("            string primPath = \"/World\"\n");
-        out.push_str("            double2[] times = [");
-        for (i, f) in frames.iter().enumerate() {
-            let sep = if i > 0 { ", " } else { "" };
-            let _ = write!(out, "{sep}({f}, {f})");
-        }
-        out.push_str("]\n        }\n    }\n)");
-    }
-
-    fn render_world_child(&self, out: &mut String, child: WorldChild<'_>) {
-        match child {
-            WorldChild::Volume(volume) => render_volume(out, volume),
-            WorldChild::Points { name, source_name } => {
-                let _ = write!(out, "    def Points \"{name}\"");
-                if name != source_name {
-                    let _ = write!(
-                        out,
-                        " (\n        customData = {{\n            string sourceName = \"{}\"\n        }}\n    )",
-                        escape_string(source_name)
-                    );
-                }
-                out.push_str("\n    {\n");
-                for (type_name, attr, vertex) in self.point_attributes() {
-                    let _ = write!(out, "        {type_name} {attr}");
-                    if vertex {
-                        out.push_str(" (\n            interpolation = \"vertex\"\n        )");
-                    }
-                    out.push('\n');
-                }
-                out.push_str("    }\n");
-            }
-        }
+        Layer { metadata, prims: vec![world] }
     }
 
     /// `(type, name, per-vertex interpolation)` of every attribute the clips author, in the order they are
     /// declared and written.
     fn point_attributes(&self) -> Vec<(&'static str, &'static str, bool)> {
         let a = self.settings.attributes;
-        let mut list = vec![
-            ("float3[]", "extent", false),
-            ("int64[]", "ids", false),
-            ("point3f[]", "points", false),
-        ];
+        let mut list = vec![("float3[]", "extent", false), ("int64[]", "ids", false), ("point3f[]", "points", false)];
         if a.velocity {
             list.push(("vector3f[]", "velocities", false));
         }
@@ -784,138 +547,94 @@ impl UsdCacheWriter {
         list
     }
 
-    /// The manifest: `over`s of `/World/<prim>` declaring every attribute the clips hold (the same text
+    /// The manifest: `over`s of `/World/<prim>` declaring every attribute the clips hold (what
     /// `UsdClipsAPI::GenerateClipManifest` produces for these clips).
-    fn render_manifest(&self, w: &mut impl Write) -> io::Result<()> {
-        writeln!(w, "#usda 1.0")?;
-        writeln!(
-            w,
-            "(\n    doc = \"viscomelt clip manifest: the attributes the value clips hold\"\n)\n"
-        )?;
-        writeln!(w, "over \"World\"\n{{")?;
-        for (i, name) in self.prim_names.iter().enumerate() {
-            if i > 0 {
-                writeln!(w)?;
-            }
-            writeln!(w, "    over \"{name}\"\n    {{")?;
-            for (type_name, attr, _) in self.point_attributes() {
-                writeln!(w, "        {type_name} {attr}")?;
-            }
-            writeln!(w, "    }}")?;
+    fn manifest(&self) -> Layer<'_> {
+        let mut world = Prim::over("World");
+        for name in &self.prim_names {
+            let mut over = Prim::over(name.as_str());
+            over.properties = self.point_attributes().into_iter().map(|(type_name, attr, _)| Property::Attribute(Attribute::declare(attr, type_name))).collect();
+            world.children.push(over);
         }
-        writeln!(w, "}}")
+        Layer { metadata: vec![("documentation", Value::String("viscomelt clip manifest: the attributes the value clips hold".into()))], prims: vec![world] }
     }
 
     /// One frame's clip layer: `def`s of `/World/<prim>` with one time sample per attribute, so the clip
     /// also opens on its own as a one-frame stage.
-    fn render_clip(
-        &self,
-        w: &mut impl Write,
-        frame: i64,
-        objects: &[PointsFrame<'_>],
-        extents: &[(Vec3, Vec3)],
-    ) -> io::Result<()> {
+    fn clip<'a>(&'a self, frame: i64, objects: &[PointsFrame<'a>], extents: &[(Vec3, Vec3)]) -> Layer<'a> {
         let a = self.settings.attributes;
-        writeln!(w, "#usda 1.0\n(")?;
-        writeln!(
-            w,
-            "    doc = \"viscomelt value clip: frame {frame} of the point cache {}\"",
-            escape_string(&self.path.file_name().unwrap_or_default().to_string_lossy())
-        )?;
-        writeln!(w, "    endTimeCode = {frame}")?;
-        writeln!(w, "    startTimeCode = {frame}")?;
-        writeln!(w, ")\n\ndef Xform \"World\"\n{{")?;
-        for (i, ((name, object), &(lo, hi))) in
-            self.prim_names.iter().zip(objects).zip(extents).enumerate()
-        {
-            if i > 0 {
-                writeln!(w)?;
-            }
-            writeln!(w, "    def Points \"{name}\"\n    {{")?;
-            // Same order as `point_attributes`.
-            sample(w, "float3[] extent", frame, |w| {
-                if object.positions.is_empty() {
-                    // No points, no bounds: an empty extent rather than a made-up box.
-                    w.write_all(b"[]")
-                } else {
-                    write_vec3s(w, &[lo, hi])
-                }
-            })?;
-            sample(w, "int64[] ids", frame, |w| {
-                write_list(w, object.ids, |w, id| write!(w, "{id}"))
-            })?;
-            sample(w, "point3f[] points", frame, |w| {
-                write_vec3s(w, object.positions)
-            })?;
+        let t = frame as f64;
+        let stage_name = self.layout.stage.file_name().unwrap_or_default().to_string_lossy();
+        let doc = format!("viscomelt value clip: frame {frame} of the point cache {stage_name}");
+        let metadata = vec![("documentation", Value::String(doc.into())), ("endTimeCode", Value::Double(t)), ("startTimeCode", Value::Double(t))];
+        let mut world = Prim::def("Xform", "World");
+        for ((name, object), &(lo, hi)) in self.prim_names.iter().zip(objects).zip(extents) {
+            let mut points = Prim::def("Points", name.as_str());
+            // No points, no bounds: an empty extent rather than a made-up box.
+            let extent: Cow<'_, [Vec3]> = if object.positions.is_empty() { Cow::Borrowed(&[]) } else { Cow::Owned(vec![lo, hi]) };
+            let mut attrs = vec![
+                Attribute::declare("extent", "float3[]").with_sample(t, Value::Vec3fs(extent)),
+                Attribute::declare("ids", "int64[]").with_sample(t, Value::Int64s(object.ids.into())),
+                Attribute::declare("points", "point3f[]").with_sample(t, Value::Vec3fs(object.positions.into())),
+            ];
             if a.velocity
                 && let Some(v) = object.velocities
             {
-                sample(w, "vector3f[] velocities", frame, |w| write_vec3s(w, v))?;
+                attrs.push(Attribute::declare("velocities", "vector3f[]").with_sample(t, Value::Vec3fs(v.into())));
             }
-            sample(w, "float[] widths", frame, |w| {
-                write_repeated_f32(w, object.width, object.positions.len())
-            })?;
+            attrs.push(Attribute::declare("widths", "float[]").with_sample(t, Value::Floats(vec![object.width; object.positions.len()].into())));
             if a.temperature
-                && let Some(t) = object.temperature
+                && let Some(v) = object.temperature
             {
-                sample(w, "float[] primvars:temperature", frame, |w| {
-                    write_f32s(w, t)
-                })?;
+                attrs.push(Attribute::declare("primvars:temperature", "float[]").with_sample(t, Value::Floats(v.into())));
             }
             if a.phase
-                && let Some(p) = object.phase
+                && let Some(v) = object.phase
             {
-                sample(w, "float[] primvars:phase", frame, |w| write_f32s(w, p))?;
+                attrs.push(Attribute::declare("primvars:phase", "float[]").with_sample(t, Value::Floats(v.into())));
             }
-            writeln!(w, "    }}")?;
+            points.properties = attrs.into_iter().map(Property::Attribute).collect();
+            world.children.push(points);
         }
-        writeln!(w, "}}")
+        Layer { metadata, prims: vec![world] }
     }
 }
 
-/// A `UsdVol.Volume` with a `field:<grid>` relationship to one `OpenVDBAsset` child per grid; each
-/// child's `filePath` is sampled at every frame that has a file, and `fieldName` picks the grid.
-fn render_volume(out: &mut String, volume: &VolumeSequence) {
+/// A `UsdVol.Volume` with a time-sampled `extent` and a `field:<grid>` relationship to one
+/// `OpenVDBAsset` child per grid; each child's `filePath` is sampled at every frame that has a file,
+/// and `fieldName` picks the grid.
+fn volume_prim<'a>(volume: &'a VolumeSequence, pending: Option<&(i64, String, [Vec3; 2])>) -> Prim<'a> {
     let name = &volume.prim_name;
-    let _ = writeln!(out, "    def Volume \"{name}\"\n    {{");
+    let files: Vec<(i64, &str, [Vec3; 2])> = volume.files.iter().map(|(f, p, e)| (*f, p.as_str(), *e)).chain(pending.map(|(f, p, e)| (*f, p.as_str(), *e))).collect();
+    let mut prim = Prim::def("Volume", name.as_str());
+    let mut extent = Attribute::declare("extent", "float3[]");
+    extent.samples = files.iter().map(|(f, _, e)| (*f as f64, Value::Vec3fs(e.to_vec().into()))).collect();
+    prim.properties.push(Property::Attribute(extent));
     for field in &volume.fields {
         let grid = field.grid_name();
-        let _ = writeln!(out, "        rel field:{grid} = </World/{name}/{grid}>");
+        prim.properties.push(Property::Relationship { name: format!("field:{grid}").into(), targets: vec![format!("/World/{name}/{grid}")] });
     }
     for field in &volume.fields {
         let grid = field.grid_name();
-        let _ = writeln!(out, "\n        def OpenVDBAsset \"{grid}\"\n        {{");
-        if volume.files.is_empty() {
-            out.push_str("            asset filePath\n");
-        } else {
-            out.push_str("            asset filePath.timeSamples = {\n");
-            for (frame, file) in &volume.files {
-                let _ = writeln!(out, "                {frame}: @./{}@,", escape_asset(file));
-            }
-            out.push_str("            }\n");
-        }
-        let _ = writeln!(out, "            token fieldClass = \"{}\"", field.field_class());
-        out.push_str("            token fieldDataType = \"float\"\n");
-        let _ = writeln!(out, "            token fieldName = \"{grid}\"");
-        out.push_str("        }\n");
+        let mut asset = Prim::def("OpenVDBAsset", grid);
+        let mut file_path = Attribute::declare("filePath", "asset");
+        file_path.samples = files.iter().map(|(f, p, _)| (*f as f64, Value::Asset(if p.starts_with('/') { (*p).into() } else { format!("./{p}").into() }))).collect();
+        asset.properties = vec![
+            Property::Attribute(file_path),
+            Property::Attribute(Attribute::declare("fieldClass", "token").with_default(Value::Token(field.field_class().into()))),
+            Property::Attribute(Attribute::declare("fieldDataType", "token").with_default(Value::Token("float".into()))),
+            Property::Attribute(Attribute::declare("fieldName", "token").with_default(Value::Token(grid.into()))),
+        ];
+        prim.children.push(asset);
     }
-    out.push_str("    }\n");
+    prim
 }
 
 /// Turns any name into a valid USD prim identifier (`[A-Za-z_][A-Za-z0-9_]*`): every other character
 /// becomes `_`, a leading digit gets a `_` prefix, an empty name becomes `_`. ASCII only, so older USD
 /// versions and every DCC read it.
 pub fn sanitize_identifier(name: &str) -> String {
-    let mut out: String = name
-        .chars()
-        .map(|c| {
-            if c.is_ascii_alphanumeric() || c == '_' {
-                c
-            } else {
-                '_'
-            }
-        })
-        .collect();
+    let mut out: String = name.chars().map(|c| if c.is_ascii_alphanumeric() || c == '_' { c } else { '_' }).collect();
     if out.is_empty() || out.starts_with(|c: char| c.is_ascii_digit()) {
         out.insert(0, '_');
     }
@@ -939,238 +658,16 @@ pub(crate) fn unique_identifiers(names: &[String]) -> Vec<String> {
     out
 }
 
-/// `-?[0-9]+`: what `{frame:04}` produces.
-pub(crate) fn is_frame_number(s: &str) -> bool {
-    let digits = s.strip_prefix('-').unwrap_or(s);
-    !digits.is_empty() && digits.bytes().all(|b| b.is_ascii_digit())
-}
-
-pub(crate) fn create_dir(dir: &Path) -> Result<(), UsdError> {
-    fs::create_dir_all(dir).map_err(|error| UsdError::CreateDir {
-        path: dir.to_path_buf(),
-        error,
-    })?;
-    if !dir.is_dir() {
-        return Err(UsdError::CreateDir {
-            path: dir.to_path_buf(),
-            error: io::Error::other("exists and is not a directory"),
-        });
-    }
-    Ok(())
-}
-
-/// `.<file name>.tmp` next to `target`: same directory (so the rename is atomic), hidden, and matching no
-/// clip or stage pattern.
-pub(crate) fn temp_path(target: &Path) -> PathBuf {
-    let name = target.file_name().unwrap_or_default().to_string_lossy();
-    target.with_file_name(format!(".{name}.tmp"))
-}
-
-/// Writes `target` through a 1 MiB `BufWriter` into its temp file, `fsync`s it, renames it over `target`
-/// and syncs the directory. On any failure the temp file is removed and `target` is untouched.
-pub(crate) fn write_atomic(
-    target: &Path,
-    render: impl FnOnce(&mut BufWriter<File>) -> io::Result<()>,
-) -> Result<(), UsdError> {
-    let tmp = temp_path(target);
-    let result = (|| {
-        let mut w = BufWriter::with_capacity(1 << 20, File::create(&tmp)?);
-        render(&mut w)?;
-        let file = w.into_inner().map_err(io::IntoInnerError::into_error)?;
-        file.sync_all()?;
-        drop(file);
-        fs::rename(&tmp, target)
-    })();
-    if let Err(error) = result {
-        let _ = fs::remove_file(&tmp);
-        return Err(UsdError::Io {
-            path: target.to_path_buf(),
-            error,
-        });
-    }
-    sync_parent_dir(target);
-    Ok(())
-}
-
-/// Makes the rename durable across a power loss (a killed process needs no sync: the kernel has the
-/// data). Best effort: some file systems refuse to sync a directory, which does not make the cache wrong.
-fn sync_parent_dir(target: &Path) {
-    #[cfg(unix)]
-    if let Some(dir) = target.parent() {
-        let dir = if dir.as_os_str().is_empty() {
-            Path::new(".")
-        } else {
-            dir
-        };
-        if let Ok(d) = File::open(dir) {
-            let _ = d.sync_all();
-        }
-    }
-    #[cfg(not(unix))]
-    let _ = target;
-}
-
-/// Writes `        <decl>.timeSamples = {\n            <frame>: <value>,\n        }\n`.
-pub(crate) fn sample<W: Write>(
-    w: &mut W,
-    decl: &str,
-    frame: i64,
-    value: impl FnOnce(&mut W) -> io::Result<()>,
-) -> io::Result<()> {
-    write!(w, "        {decl}.timeSamples = {{\n            {frame}: ")?;
-    value(w)?;
-    w.write_all(b",\n        }\n")
-}
-
-pub(crate) fn write_list<W: Write, T: Copy>(
-    w: &mut W,
-    items: &[T],
-    mut item: impl FnMut(&mut W, T) -> io::Result<()>,
-) -> io::Result<()> {
-    w.write_all(b"[")?;
-    for (i, &x) in items.iter().enumerate() {
-        if i > 0 {
-            w.write_all(b", ")?;
-        }
-        item(w, x)?;
-    }
-    w.write_all(b"]")
-}
-
-pub(crate) fn write_vec3s(w: &mut impl Write, v: &[Vec3]) -> io::Result<()> {
-    write_list(w, v, |w, p| {
-        w.write_all(b"(")?;
-        write_f32(w, p.x)?;
-        w.write_all(b", ")?;
-        write_f32(w, p.y)?;
-        w.write_all(b", ")?;
-        write_f32(w, p.z)?;
-        w.write_all(b")")
-    })
-}
-
-fn write_f32s(w: &mut impl Write, v: &[f32]) -> io::Result<()> {
-    write_list(w, v, write_f32)
-}
-
-/// `[x, x, ..., x]` with `n` entries, formatting `x` once.
-fn write_repeated_f32(w: &mut impl Write, x: f32, n: usize) -> io::Result<()> {
-    let text = format_f32(x);
-    w.write_all(b"[")?;
-    for i in 0..n {
-        if i > 0 {
-            w.write_all(b", ")?;
-        }
-        w.write_all(text.as_bytes())?;
-    }
-    w.write_all(b"]")
-}
-
-/// Shortest text that reads back as the same f32 in usd-core, which parses to f64 and then casts to f32
-/// (see the module docs). Callers have checked finiteness.
-///
-/// That double rounding breaks Rust's shortest f32 text for exactly one magnitude among all 2³² patterns
-/// (±7.038531e-26, bits `0x15ae43fd`: the text lies so close to the midpoint between two f32s that its
-/// nearest f64 rounds the other way); it lies in the `{:e}` branch, so only that branch is checked, and a
-/// failure is written as the shortest f64 text of the exact value, which always reads back exactly.
-fn write_f32(w: &mut impl Write, x: f32) -> io::Result<()> {
-    debug_assert!(x.is_finite());
-    let a = x.abs();
-    if a != 0.0 && !(1e-5..1e15).contains(&a) {
-        let mut buf = StackText::new();
-        let _ = write!(buf, "{x:e}");
-        let text = buf.as_str();
-        if text.parse::<f64>().is_ok_and(|d| d as f32 == x) {
-            w.write_all(text.as_bytes())
-        } else {
-            write!(w, "{:e}", f64::from(x))
-        }
-    } else {
-        write!(w, "{x}")
-    }
-}
-
-/// A fixed buffer for one number's text (the longest `{:e}` of an f32 is 15 bytes).
-struct StackText {
-    buf: [u8; 32],
-    len: usize,
-}
-
-impl StackText {
-    fn new() -> Self {
-        Self {
-            buf: [0; 32],
-            len: 0,
-        }
-    }
-
-    fn as_str(&self) -> &str {
-        std::str::from_utf8(&self.buf[..self.len]).unwrap_or("")
-    }
-}
-
-impl std::fmt::Write for StackText {
-    fn write_str(&mut self, s: &str) -> std::fmt::Result {
-        let end = self.len + s.len();
-        let slot = self.buf.get_mut(self.len..end).ok_or(std::fmt::Error)?;
-        slot.copy_from_slice(s.as_bytes());
-        self.len = end;
-        Ok(())
-    }
-}
-
-fn format_f32(x: f32) -> String {
-    let mut buf = Vec::with_capacity(16);
-    // Writing into a Vec cannot fail.
-    let _ = write_f32(&mut buf, x);
-    String::from_utf8(buf).unwrap_or_default()
-}
-
 /// Checks a Vec3 slice for non-finite components; reports the first offending point.
-fn check_vec3s(
-    attribute: &'static str,
-    v: &[Vec3],
-    non_finite: &impl Fn(&'static str, usize, f32) -> UsdError,
-) -> Result<(), UsdError> {
+fn check_vec3s(attribute: &'static str, v: &[Vec3], non_finite: &impl Fn(&'static str, usize, f32) -> UsdError) -> Result<(), UsdError> {
     match v.iter().position(|p| !p.is_finite()) {
         None => Ok(()),
         Some(i) => {
             let p = v[i];
-            let bad = [p.x, p.y, p.z]
-                .into_iter()
-                .find(|c| !c.is_finite())
-                .unwrap_or(p.x);
+            let bad = [p.x, p.y, p.z].into_iter().find(|c| !c.is_finite()).unwrap_or(p.x);
             Err(non_finite(attribute, i, bad))
         }
     }
-}
-
-/// Escapes a string for a double-quoted usda string literal.
-pub(crate) fn escape_string(s: &str) -> String {
-    let mut out = String::with_capacity(s.len());
-    for c in s.chars() {
-        match c {
-            '"' => out.push_str("\\\""),
-            '\\' => out.push_str("\\\\"),
-            '\n' => out.push_str("\\n"),
-            '\r' => out.push_str("\\r"),
-            '\t' => out.push_str("\\t"),
-            c if c.is_control() => {
-                let mut buf = [0u8; 4];
-                for b in c.encode_utf8(&mut buf).bytes() {
-                    let _ = write!(out, "\\x{b:02x}");
-                }
-            }
-            c => out.push(c),
-        }
-    }
-    out
-}
-
-/// Asset paths are `@...@`; the names used here come from a stem without `@` (checked in `create`), so
-/// this only guards against a future caller.
-pub(crate) fn escape_asset(s: &str) -> String {
-    s.replace('@', "_")
 }
 
 #[cfg(test)]
@@ -1642,7 +1139,7 @@ mod tests {
             UsdCacheWriter::create(&tmp.0.join("melt.usda"), s),
             Err(UsdError::InvalidSettings { .. })
         ));
-        for name in ["melt.usdc", "melt", ".usda", "me@lt.usda"] {
+        for name in ["melt.txt", "melt", ".usda", "me@lt.usda"] {
             assert!(
                 matches!(
                     UsdCacheWriter::create(&tmp.0.join(name), settings(&["a"], ALL)),
@@ -1671,80 +1168,39 @@ mod tests {
     }
 
     #[test]
-    fn float_text_forms() {
-        assert_eq!(format_f32(0.01), "0.01");
-        assert_eq!(format_f32(1.0), "1");
-        assert_eq!(format_f32(-0.0), "-0");
-        assert_eq!(format_f32(0.1 + 0.2), "0.3");
-        assert_eq!(format_f32(1.0e-7), "1e-7");
-        assert_eq!(format_f32(f32::MAX), "3.4028235e38");
-        assert_eq!(format_f32(f32::from_bits(1)), "1e-45");
-        assert_eq!(format_f32(123456.79), "123456.79");
-        assert_eq!(escape_string("a\"b\\c\nd\u{1}é"), "a\\\"b\\\\c\\nd\\x01é");
-    }
-
-    fn round_trips(bits: u32) -> bool {
-        let x = f32::from_bits(bits);
-        if !x.is_finite() {
-            return true;
+    fn crate_cache_reads_back_value_for_value() {
+        let tmp = TempDir::new("crate");
+        let path = tmp.0.join("melt.usd");
+        let mut w = UsdCacheWriter::create(&path, settings(&["wax block", "b"], ALL)).unwrap();
+        assert_eq!(w.encoding(), Encoding::Crate);
+        w.declare_volume(&[VolumeField::Surface], 0.02).unwrap();
+        let mut written = Vec::new();
+        for frame in 1..=3 {
+            let (da, db) = (data(40, frame), data(3, frame));
+            w.write_frame_with_volume(frame, &[frame_of(&da), frame_of(&db)], Some(&format!("surface.{frame:04}.vdb"))).unwrap();
+            written.push((da, db));
         }
-        // usd-core: text -> double (correctly rounded) -> static_cast<float>.
-        let back = format_f32(x).parse::<f64>().unwrap() as f32;
-        back.to_bits() == bits
-    }
-
-    #[test]
-    fn f32_text_round_trips_through_f64() {
-        // Every 65537th bit pattern (all exponents, both signs) plus the neighbourhoods of 0, 1 and the
-        // extremes.
-        let mut bits = 0u32;
-        loop {
-            assert!(round_trips(bits), "{:e} ({bits:#x})", f32::from_bits(bits));
-            match bits.checked_add(65_537) {
-                Some(b) => bits = b,
-                None => break,
+        assert_eq!(file_names(&tmp.0.join("melt.frames")), ["melt.0001.usdc", "melt.0002.usdc", "melt.0003.usdc", "melt.manifest.usdc"]);
+        let cache = crate::cache::PointCache::open(&path).unwrap();
+        assert_eq!(cache.frames(), [1, 2, 3]);
+        assert_eq!((cache.fps(), cache.start_frame(), cache.end_frame()), (24.0, 1, Some(3)));
+        assert_eq!(cache.objects(), ["wax_block", "b"]);
+        assert_eq!(cache.volume_file(2), Some(tmp.0.join("./surface.0002.vdb").as_path()));
+        for (frame, (da, db)) in (1..=3).zip(&written) {
+            let read = cache.read_frame(frame).unwrap();
+            for (object, d) in read.objects.iter().zip([da, db]) {
+                assert_eq!(object.positions, d.pos);
+                assert_eq!(object.velocities.as_deref(), Some(&d.vel[..]));
+                assert_eq!(object.ids, d.ids);
+                assert_eq!(object.temperature.as_deref(), Some(&d.temp[..]));
+                assert_eq!(object.phase.as_deref(), Some(&d.phase[..]));
+                assert_eq!(object.width, 0.01);
             }
+            assert_eq!(read.particle_spacing(), Some(0.01));
         }
-        // The one value whose shortest f32 text double-rounds to its neighbour through f64.
-        assert_eq!(
-            f32::from_bits(0x15ae43fd).to_string(),
-            "0.00000000000000000000000007038531"
-        );
-        assert_eq!(
-            format_f32(f32::from_bits(0x15ae43fd)),
-            "7.038530691851209e-26"
-        );
-        assert!(round_trips(0x15ae43fd) && round_trips(0x95ae43fd));
-        for centre in [
-            0.0f32,
-            1.0,
-            0.01,
-            f32::MAX,
-            f32::MIN_POSITIVE,
-            f32::from_bits(0x15ae43fd),
-        ] {
-            let c = centre.to_bits();
-            for b in c.saturating_sub(5000)..=c.saturating_add(5000) {
-                assert!(round_trips(b) && round_trips(b | 0x8000_0000), "{b:#x}");
-            }
-        }
-    }
-
-    /// All 2³² bit patterns; takes minutes in release (`cargo test --release -- --ignored`).
-    #[test]
-    #[ignore]
-    fn f32_text_round_trips_through_f64_exhaustive() {
-        let threads = std::thread::available_parallelism().map_or(1, |n| n.get()) as u64;
-        let chunk = (1u64 << 32).div_ceil(threads);
-        let handles: Vec<_> = (0..threads)
-            .map(|t| {
-                std::thread::spawn(move || {
-                    let end = ((t + 1) * chunk).min(1 << 32);
-                    (t * chunk..end).filter(|&b| !round_trips(b as u32)).count()
-                })
-            })
-            .collect();
-        let failures: usize = handles.into_iter().map(|h| h.join().unwrap()).sum();
-        assert_eq!(failures, 0);
+        let stage = crate::usd::read_layer(&path).unwrap();
+        let Some(crate::usd::FieldValue::TimeSamples(extent)) = stage.field("/World/surface.extent", "timeSamples") else { panic!("no volume extent") };
+        let lo = written[1].0.pos.iter().fold(Vec3::INFINITY, |a, &p| a.min(p)) - 0.02;
+        assert_eq!(extent[1], (2.0, crate::usd::FieldValue::Vec3fs(vec![lo.to_array(), (written[1].0.pos.iter().fold(Vec3::NEG_INFINITY, |a, &p| a.max(p)) + 0.02).to_array()])));
     }
 }
