@@ -190,7 +190,7 @@ fn preview(cache: &std::path::Path, frames: Vec<i64>, out: &std::path::Path, wid
         frames
     };
     let options = crate::preview::PreviewOptions { frames: frames.clone(), panel_width: width, panel_height: height, points_only: points, ..Default::default() };
-    let image = crate::preview::render_contact_sheet(&cache, &options).map_err(crate::Error::from)?;
+    let image = crate::preview::render_contact_sheet(&cache, &options).map_err(crate::Error::from)?.image;
     image.write_png(out).map_err(crate::Error::from)?;
     println!("wrote {} ({}×{}, frames {:?}) in {:.1} s", out.display(), image.width, image.height, frames, started.elapsed().as_secs_f64());
     Ok(())

@@ -109,6 +109,21 @@ impl Image {
     }
 }
 
+/// A rendered sheet, with what a caller (or a test) needs to interpret it.
+#[derive(Debug, Clone)]
+pub struct ContactSheet {
+    /// The picture.
+    pub image: Image,
+    /// The camera every panel shares.
+    pub camera: Camera,
+    /// Pixels covered by the melt (not ground or sky), per panel.
+    pub covered_pixels: Vec<usize>,
+    /// Whether each panel shows the level-set surface (`true`) or the particles.
+    pub surfaces: Vec<bool>,
+    /// The colour map's temperature range, °C, when the cache has temperatures.
+    pub temperature_range: Option<(f32, f32)>,
+}
+
 /// One panel's geometry and what the sheet needs to know about it.
 struct Panel {
     frame: CacheFrame,
@@ -124,7 +139,7 @@ pub fn sheet_camera(lo: Vec3, hi: Vec3, width: u32, height: u32) -> Camera {
 }
 
 /// Renders the contact sheet of `options.frames` of `cache`.
-pub fn render_contact_sheet(cache: &PointCache, options: &PreviewOptions) -> Result<Image, PreviewError> {
+pub fn render_contact_sheet(cache: &PointCache, options: &PreviewOptions) -> Result<ContactSheet, PreviewError> {
     if options.frames.is_empty() {
         return Err(PreviewError::Options("no frames to render".into()));
     }
@@ -155,13 +170,17 @@ pub fn render_contact_sheet(cache: &PointCache, options: &PreviewOptions) -> Res
                 t_hi = t_hi.max(t);
             }
         }
+        for &p in panel.mesh.iter().flat_map(|(points, _)| points) {
+            lo = lo.min(p);
+            hi = hi.max(p);
+        }
     }
     if !(lo.is_finite() && hi.is_finite()) {
         return Err(PreviewError::Options("the frames have no points".into()));
     }
     let range = options.temperature_range.or((t_lo <= t_hi).then_some((t_lo, t_hi)));
     let camera = sheet_camera(lo - 0.5 * width, hi + 0.5 * width, options.panel_width, options.panel_height);
-    let ground = lo.z - 0.5 * width;
+    let ground = panels.iter().flat_map(|p| &p.frame.objects).flat_map(|o| &o.positions).map(|p| p.z).fold(f32::INFINITY, f32::min) - 0.5 * width;
     let columns = match options.columns {
         0 if panels.len() <= 4 => 2.min(panels.len() as u32),
         0 => 3,
@@ -171,8 +190,11 @@ pub fn render_contact_sheet(cache: &PointCache, options: &PreviewOptions) -> Res
     let (sheet_w, sheet_h) = (columns * options.panel_width, rows * options.panel_height);
     let mut sheet = vec![40u8; 3 * sheet_w as usize * sheet_h as usize];
     plotters::style::register_font("sans-serif", FontStyle::Normal, FONT).map_err(|_| PreviewError::Options("the bundled font does not load".into()))?;
+    let mut covered_pixels = Vec::with_capacity(panels.len());
     for (k, panel) in panels.iter().enumerate() {
-        let mut rgb = render_panel(panel, &camera, ground, width, range).to_rgb8();
+        let frame = render_panel(panel, &camera, ground, width, range);
+        covered_pixels.push(frame.covered.iter().filter(|&&c| c).count());
+        let mut rgb = frame.to_rgb8();
         label(&mut rgb, options.panel_width, options.panel_height, &panel.frame, range)?;
         let (col, row) = (k as u32 % columns, k as u32 / columns);
         for y in 0..options.panel_height as usize {
@@ -181,7 +203,8 @@ pub fn render_contact_sheet(cache: &PointCache, options: &PreviewOptions) -> Res
             sheet[at..at + src.len()].copy_from_slice(src);
         }
     }
-    Ok(Image { width: sheet_w, height: sheet_h, rgb: sheet })
+    let surfaces = panels.iter().map(|p| p.mesh.is_some()).collect();
+    Ok(ContactSheet { image: Image { width: sheet_w, height: sheet_h, rgb: sheet }, camera, covered_pixels, surfaces, temperature_range: range })
 }
 
 /// Renders one panel (no labels).

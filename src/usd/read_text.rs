@@ -13,7 +13,7 @@ const MAX_NESTING: usize = 16;
 #[derive(Debug, Clone, PartialEq)]
 enum Token {
     Word(String),
-    Number(f64, bool),
+    Number(f64),
     Str(String),
     Asset(String),
     Path(String),
@@ -91,8 +91,7 @@ fn tokenize(text: &str) -> Result<Vec<(Token, usize)>> {
                 }
                 let word = &text[start..i];
                 let value: f64 = word.parse().map_err(|_| format!("line {line}: bad number {word:?}"))?;
-                let integral = !word.contains(['.', 'e', 'E']);
-                out.push((Token::Number(value, integral), line));
+                out.push((Token::Number(value), line));
             }
             c if c.is_ascii_alphabetic() || c == b'_' => {
                 let start = i;
@@ -110,7 +109,7 @@ fn tokenize(text: &str) -> Result<Vec<(Token, usize)>> {
 /// An untyped value as written.
 #[derive(Debug, Clone)]
 enum Raw {
-    Number(f64, bool),
+    Number(f64),
     Str(String),
     Asset(String),
     Path(String),
@@ -163,7 +162,7 @@ pub fn decode(bytes: &[u8]) -> Result<LayerData> {
 /// Converts an untyped value to the type its declaration names.
 fn typed(type_name: &str, raw: Raw) -> Result<FieldValue> {
     let number = |r: &Raw| match r {
-        Raw::Number(x, _) => Ok(*x),
+        Raw::Number(x) => Ok(*x),
         Raw::Word(w) if w == "inf" || w == "-inf" || w == "nan" => w.parse::<f64>().map_err(|e| e.to_string()),
         other => Err(format!("expected a number, got {other:?}")),
     };
@@ -281,7 +280,7 @@ impl Parser {
             return Err(self.located("values nest too deep"));
         }
         Ok(match self.next()? {
-            Token::Number(x, integral) => Raw::Number(x, integral),
+            Token::Number(x) => Raw::Number(x),
             Token::Str(s) => Raw::Str(s),
             Token::Asset(s) => Raw::Asset(s),
             Token::Path(s) => Raw::Path(s),
@@ -332,7 +331,7 @@ impl Parser {
                 ("clips" | "customData" | "assetInfo", raw) => typed("dictionary", raw),
                 ("interpolation" | "kind", raw) => typed("token", raw),
                 ("doc" | "documentation", raw) => typed("string", raw),
-                (_, Raw::Number(x, _)) => Ok(FieldValue::Double(x)),
+                (_, Raw::Number(x)) => Ok(FieldValue::Double(x)),
                 (_, Raw::Str(s)) => Ok(FieldValue::String(s)),
                 (_, Raw::Dict(d)) => typed("dictionary", Raw::Dict(d)),
                 (_, _) => Ok(FieldValue::Unsupported(format!("metadata {key}"))),
@@ -450,7 +449,7 @@ impl Parser {
                 let mut list = Vec::new();
                 while !self.eat('}') {
                     let time = match self.next()? {
-                        Token::Number(t, _) => t,
+                        Token::Number(t) => t,
                         other => return Err(self.located(&format!("expected a sample time, found {other:?}"))),
                     };
                     self.expect(':')?;

@@ -243,7 +243,8 @@ impl std::fmt::Write for StackText {
 }
 
 /// [`write_f32`] into a string.
-pub(crate) fn format_f32(x: f32) -> String {
+#[cfg(test)]
+fn format_f32(x: f32) -> String {
     let mut buf = Vec::with_capacity(16);
     // Writing into a Vec cannot fail.
     let _ = write_f32(&mut buf, x);

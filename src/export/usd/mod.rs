@@ -65,12 +65,14 @@ pub(crate) mod clips;
 
 use std::borrow::Cow;
 use std::collections::HashSet;
+use std::io;
 use std::path::{Path, PathBuf};
 
 use glam::Vec3;
 
 use crate::usd::{Attribute, Encoding, Layer, Prim, Property, Value};
 use clips::ClipLayout;
+pub(crate) use clips::is_frame_number;
 
 /// Errors of the USD point-cache writer. Every variant names the file it was writing (or would have
 /// written), so a message alone tells the user where the problem is.
@@ -618,7 +620,7 @@ fn volume_prim<'a>(volume: &'a VolumeSequence, pending: Option<&(i64, String, [V
         let grid = field.grid_name();
         let mut asset = Prim::def("OpenVDBAsset", grid);
         let mut file_path = Attribute::declare("filePath", "asset");
-        file_path.samples = files.iter().map(|(f, p, _)| (*f as f64, Value::Asset(if p.starts_with('/') { (*p).into() } else { format!("./{p}").into() }))).collect();
+        file_path.samples = files.iter().map(|(f, p, _)| (*f as f64, Value::Asset(Cow::Owned(if p.starts_with('/') { (*p).to_owned() } else { format!("./{p}") })))).collect();
         asset.properties = vec![
             Property::Attribute(file_path),
             Property::Attribute(Attribute::declare("fieldClass", "token").with_default(Value::Token(field.field_class().into()))),
