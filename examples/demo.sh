@@ -1,6 +1,6 @@
 #!/usr/bin/env bash
 # The demo on a fresh machine: installs the missing system packages (OpenVDB), builds, and melts the
-# bundled bunny, writing out/melt.usda (points and the UsdVol.Volume) and out/surface.####.vdb.
+# bundled bunny, writing out/melt.usd (points and the UsdVol.Volume, USD crate) and out/surface.####.vdb.
 # Extra arguments go to `viscomelt demo` (for example --frames 12).
 set -euo pipefail
 cd "$(dirname "$0")/.."

@@ -5,7 +5,7 @@
 
 Each member is the demo scene (examples/demo.toml: the bunny in paraffin wax, ears hot, body cold)
 with the molten material's J (``jump_liquid``) replaced, written by the Rust library to
-``OUT/J_<value>/melt.usda`` (``--format usdc`` writes ``melt.usdc`` through usd-core instead). The
+``OUT/J_<value>/melt.usd`` (USD crate; ``--format usdc`` writes ``melt.usdc`` through usd-core instead). The
 members run in separate processes (each its own simulation and thread pool, the cores shared out
 among them), so one member failing does not stop the others.
 
@@ -75,7 +75,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--workers", type=int, default=0, help="parallel processes (default: one per core, at most one per J)")
     parser.add_argument("--spacing", type=float, default=None, help="override the particle spacing, m")
     parser.add_argument("--frames", type=int, default=None, help="override the frame count")
-    parser.add_argument("--format", choices=("usda", "usdc"), default="usda")
+    parser.add_argument("--format", choices=("usd", "usdc"), default="usd")
     parser.add_argument("--out", default="out/wedge")
     args = parser.parse_args(argv)
 

@@ -16,6 +16,12 @@ fi
 cargo build --release --bin viscomelt
 cargo test --release
 
+# A picture for CI to keep: the level-set test scene (8 frames, crate cache) and its contact sheet.
+mkdir -p target/artifacts
+sed 's/^usd = .*/usd = "melt.usd"/; s/^mesh = .*//' tests/data/vdb_melt.toml > target/artifacts/vdb_melt.toml
+target/release/viscomelt run target/artifacts/vdb_melt.toml --out target/artifacts/melt --quiet
+target/release/viscomelt preview target/artifacts/melt/melt.usd --frames 1,3,6,8 --out target/artifacts/preview.png
+
 # The Python package: one wheel (maturin, through pip; it reuses target/), installed into .venv.
 # Its build time is printed: the CI budget counts it.
 wheel_started=$SECONDS

@@ -112,7 +112,7 @@ class UsdcWriter:
     ) -> None:
         self.path = Path(path)
         if self.path.suffix not in (".usdc", ".usd"):
-            raise ExportError(f"{self.path}: a usd-core cache must end in .usdc or .usd (the Rust writer makes .usda)")
+            raise ExportError(f"{self.path}: a usd-core cache must end in .usdc or .usd (for text .usda, use the Rust writer)")
         if not (np.isfinite(fps) and fps > 0):
             raise ExportError(f"{self.path}: fps must be a finite number above 0, got {fps}")
         if not (np.isfinite(particle_spacing) and particle_spacing > 0):

@@ -108,7 +108,15 @@ impl MeshCacheWriter {
         let mut world = Prim::def("Xform", "World");
         world.children.push(surface);
         let doc = format!("viscomelt value clip: frame {frame} of the surface mesh");
-        let clip = Layer { metadata: vec![("documentation", Value::String(doc.into())), ("endTimeCode", Value::Double(t)), ("startTimeCode", Value::Double(t))], prims: vec![world] };
+        let metadata = vec![
+            ("defaultPrim", Value::Token("World".into())),
+            ("documentation", Value::String(doc.into())),
+            ("endTimeCode", Value::Double(t)),
+            ("metersPerUnit", Value::Double(1.0)),
+            ("startTimeCode", Value::Double(t)),
+            ("upAxis", Value::Token("Z".into())),
+        ];
+        let clip = Layer { metadata, prims: vec![world] };
         self.layout.write(&clip_path, &clip)?;
         let mut frames = self.frames.clone();
         frames.push(frame);

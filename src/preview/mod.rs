@@ -146,6 +146,9 @@ pub fn render_contact_sheet(cache: &PointCache, options: &PreviewOptions) -> Res
     if !(16..=8192).contains(&options.panel_width) || !(16..=8192).contains(&options.panel_height) || options.frames.len() > 256 {
         return Err(PreviewError::Options(format!("panels of {}×{} pixels, {} of them, is not a sheet this renders", options.panel_width, options.panel_height, options.frames.len())));
     }
+    if u64::from(options.panel_width) * u64::from(options.panel_height) * options.frames.len() as u64 > 1 << 26 {
+        return Err(PreviewError::Options(format!("{} panels of {}×{} pixels is over the 64 Mpixel a sheet may have", options.frames.len(), options.panel_width, options.panel_height)));
+    }
     let mut panels = Vec::with_capacity(options.frames.len());
     for &frame in &options.frames {
         let frame = cache.read_frame(frame)?;

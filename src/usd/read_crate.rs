@@ -11,6 +11,13 @@ use super::coding::{CodedInt, decompress_ints, lz4_decompress};
 use super::crate_file::{BOOTSTRAP_BYTES, MIN_COMPRESSED_ARRAY, rep, spec_types, types};
 use super::read::{FieldValue, LayerData, Spec, SpecType};
 
+/// Decoded values may take at most this many bytes per byte of file (plus [`BUDGET_SLACK`]): LZ4 and
+/// the integer coding expand legitimately by up to about 255 × 32, but values shared by many
+/// references (a time sample list pointing every sample at one array) must not multiply memory.
+pub const BUDGET_PER_FILE_BYTE: usize = 8192;
+/// Decoded bytes allowed beyond the per-byte budget.
+pub const BUDGET_SLACK: usize = 1 << 20;
+
 /// Dictionaries and time samples nest at most this deep (a file whose values point at themselves
 /// would otherwise recurse without end).
 pub const MAX_NESTING: usize = 16;
@@ -86,6 +93,8 @@ impl<'a> Cursor<'a> {
 
 struct Decoder<'a> {
     bytes: &'a [u8],
+    /// Decoded bytes still allowed.
+    budget: std::cell::Cell<usize>,
     minor: u8,
     tokens: Vec<String>,
     strings: Vec<u32>,
@@ -118,7 +127,8 @@ pub fn decode(bytes: &[u8]) -> Result<LayerData> {
         let (start, _) = sections.get(name).ok_or_else(|| format!("no {name} section"))?;
         Cursor::at(bytes, *start)
     };
-    let mut d = Decoder { bytes, minor, tokens: Vec::new(), strings: Vec::new(), paths: Vec::new() };
+    let budget = bytes.len().saturating_mul(BUDGET_PER_FILE_BYTE).saturating_add(BUDGET_SLACK);
+    let mut d = Decoder { bytes, budget: std::cell::Cell::new(budget), minor, tokens: Vec::new(), strings: Vec::new(), paths: Vec::new() };
 
     let mut c = section("TOKENS")?;
     let token_count = c.count(0, "token")?;
@@ -209,6 +219,14 @@ pub fn decode(bytes: &[u8]) -> Result<LayerData> {
 }
 
 impl Decoder<'_> {
+    /// Charges `count` items of `item_bytes` to the decoding budget.
+    fn charge(&self, count: usize, item_bytes: usize) -> Result<()> {
+        let cost = count.saturating_mul(item_bytes.max(1));
+        let left = self.budget.get().checked_sub(cost).ok_or_else(|| format!("decoded values would exceed {BUDGET_PER_FILE_BYTE} bytes per byte of file"))?;
+        self.budget.set(left);
+        Ok(())
+    }
+
     fn token(&self, index: u32) -> Result<&str> {
         self.tokens.get(index as usize).map(String::as_str).ok_or_else(|| format!("token index {index} is not in the token table ({} tokens)", self.tokens.len()))
     }
@@ -264,19 +282,18 @@ impl Decoder<'_> {
         Ok(())
     }
 
+    /// An array's element count, which must fit in the rest of the file at `item_bytes` each; 0 for a
+    /// compressed array, whose elements take at least two bits of integer coding each before LZ4's
+    /// at most 255-fold expansion.
     fn array_count(&self, c: &mut Cursor<'_>, item_bytes: usize) -> Result<usize> {
-        if self.minor < 7 {
-            let n = c.u32()? as usize;
-            if n.saturating_mul(item_bytes.max(1)) > c.remaining() {
-                return Err(format!("array count {n} does not fit in the file"));
-            }
-            Ok(n)
-        } else {
-            c.count(item_bytes, "array")
-        }
+        let at = c.pos;
+        let n = if self.minor < 7 { u64::from(c.u32()?) } else { c.u64()? };
+        let room = if item_bytes == 0 { c.remaining().saturating_mul(4 * 255).saturating_add(16) } else { c.remaining() / item_bytes };
+        usize::try_from(n).ok().filter(|&n| n <= room).ok_or_else(|| format!("array count {n} at offset {at} does not fit in the file"))
     }
 
     fn plain<T, const N: usize>(&self, c: &mut Cursor<'_>, count: usize, convert: impl Fn([u8; N]) -> T) -> Result<Vec<T>> {
+        self.charge(count, N)?;
         let bytes = c.take(count.checked_mul(N).ok_or("array size overflows")?)?;
         Ok(bytes.chunks_exact(N).map(|b| convert(b.try_into().unwrap_or([0; N]))).collect())
     }
@@ -288,6 +305,7 @@ impl Decoder<'_> {
             if count < MIN_COMPRESSED_ARRAY {
                 return self.plain(c, count, convert);
             }
+            self.charge(count, I::BYTES)?;
             c.coded::<I>(count)
         } else {
             let count = self.array_count(c, N)?;
@@ -304,6 +322,7 @@ impl Decoder<'_> {
         if count < MIN_COMPRESSED_ARRAY {
             return self.plain(c, count, f32::from_le_bytes);
         }
+        self.charge(count, 8)?;
         match c.u8()? {
             b'i' => Ok(c.coded::<i32>(count)?.into_iter().map(|i| i as f32).collect()),
             b't' => {
@@ -367,6 +386,7 @@ impl Decoder<'_> {
                 }
                 types::ASSET_PATH | types::TOKEN => {
                     let n = self.array_count(&mut c, 4)?;
+                    self.charge(n, 32)?;
                     let ids: Vec<u32> = self.plain(&mut c, n, u32::from_le_bytes)?;
                     if type_number == types::ASSET_PATH {
                         FieldValue::Assets(ids.into_iter().map(|i| self.string(i).map(str::to_owned)).collect::<Result<_>>()?)
@@ -403,6 +423,7 @@ impl Decoder<'_> {
             types::INT64 => FieldValue::Int(c.i64()?),
             types::TOKEN_VECTOR => {
                 let n = c.count(4, "token list")?;
+                self.charge(n, 32)?;
                 FieldValue::TokenVector((0..n).map(|_| c.u32().and_then(|i| self.token(i).map(str::to_owned))).collect::<Result<_>>()?)
             }
             types::DOUBLE_VECTOR => {
@@ -411,6 +432,7 @@ impl Decoder<'_> {
             }
             types::PATH_VECTOR => {
                 let n = c.count(4, "path list")?;
+                self.charge(n, 32)?;
                 FieldValue::Paths((0..n).map(|_| c.u32().and_then(|i| self.path(i))).collect::<Result<_>>()?)
             }
             types::PATH_LIST_OP => {
@@ -421,6 +443,7 @@ impl Decoder<'_> {
                 for bit in [1u8, 2, 5, 6, 3, 4] {
                     if header & (1 << bit) != 0 {
                         let n = c.count(4, "list op item")?;
+                        self.charge(n, 32)?;
                         let items: Vec<String> = (0..n).map(|_| c.u32().and_then(|i| self.path(i))).collect::<Result<_>>()?;
                         if bit != 3 && bit != 4 {
                             listed.extend(items);
@@ -431,6 +454,7 @@ impl Decoder<'_> {
             }
             types::DICTIONARY => {
                 let n = c.count(12, "dictionary entry")?;
+                self.charge(n, 64)?;
                 let mut entries = Vec::with_capacity(n);
                 for _ in 0..n {
                     let key = self.string(c.u32()?)?.to_owned();
@@ -450,6 +474,7 @@ impl Decoder<'_> {
                 };
                 c.jump()?;
                 let n = c.count(8, "time sample")?;
+                self.charge(n, 64)?;
                 if n != times.len() {
                     return Err(format!("{} sample times but {n} values", times.len()));
                 }

@@ -50,7 +50,7 @@ def configure(obj, bake_dir, spacing, temperature_mode="GRADIENT"):
 
 def clip_files(usd_path):
     usd_path = Path(usd_path)
-    return sorted((usd_path.parent / f"{usd_path.stem}.frames").glob(f"{usd_path.stem}.[0-9]*.usda"))
+    return sorted((usd_path.parent / f"{usd_path.stem}.frames").glob(f"{usd_path.stem}.[0-9]*.usdc"))
 
 
 def check_bake(obj, bake_dir, stem, spacing, particle_range, cold_motion_limit):
@@ -58,7 +58,7 @@ def check_bake(obj, bake_dir, stem, spacing, particle_range, cold_motion_limit):
     flowed while the cold bottom kept its shape, and that the cold bottom moved less than
     `cold_motion_limit` (m, 95th percentile); returns the imported point cloud."""
     settings = obj.viscomelt
-    usd_path = Path(bake_dir) / f"{stem}.usda"
+    usd_path = Path(bake_dir) / f"{stem}.usd"
     assert Path(settings.cache_usd_path) == usd_path
     assert usd_path.is_file()
     assert len(clip_files(usd_path)) == FRAMES

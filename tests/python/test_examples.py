@@ -112,7 +112,7 @@ def test_a_wedge_over_j_moves_the_hot_part_less_the_higher_j(tmp_path: Path) -> 
     hot_motion, counts = [], set()
     for r in results:
         assert "error" not in r and r["frames"] == frames
-        cache = tmp_path / f"J_{r['jump_liquid']:g}" / "melt.usda"
+        cache = tmp_path / f"J_{r['jump_liquid']:g}" / "melt.usd"
         assert r["cache"] == str(cache)
         stage = Usd.Stage.Open(str(cache))
         assert (stage.GetStartTimeCode(), stage.GetEndTimeCode()) == (1.0, float(frames))

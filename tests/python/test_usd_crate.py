@@ -69,7 +69,8 @@ def assert_crate_files_open_as_crate(out: Path) -> None:
         assert path.read_bytes()[:8] == b"PXR-USDC", path
         layer = Sdf.Layer.FindOrOpen(str(path))
         assert layer is not None, path
-        assert layer.GetFileFormat().formatId == "usdc", path
+        # A .usd layer's format is "usd", which reads crate or text by content; the magic above says crate.
+        assert layer.GetFileFormat().formatId == ("usd" if path.suffix == ".usd" else "usdc"), path
 
 
 def assert_stages_equal(text: Path, crate: Path) -> int:
@@ -117,7 +118,10 @@ def assert_stages_equal(text: Path, crate: Path) -> int:
 def test_block_crate_files_open_and_validate(block_pair):
     text, crate = block_pair
     assert_crate_files_open_as_crate(crate.parent)
-    for path in (text, crate, *(p for p in crate_files(crate.parent) if "frames" in p.parts[-2])):
+    clips = [p for p in crate_files(crate.parent) if CRATE_CLIP.match(p.name)]
+    assert len(clips) == 6
+    # Each clip also opens on its own as a one-frame stage.
+    for path in (text, crate, *clips):
         assert validate_stage(path) == [], path
 
 
@@ -178,8 +182,8 @@ def test_level_set_crate_equals_text(melt_pair):
     assert_crate_files_open_as_crate(crate)
     for stage_name in ("melt", "surface"):
         assert validate_stage(crate / f"{stage_name}.usd") == [], stage_name
-    # Points: 5 attributes (no velocity) + the volume's extent and two filePaths, 8 frames.
-    assert assert_stages_equal(text / "melt.usda", crate / "melt.usd") == (5 + 3) * 8
+    # Points: 6 attributes (no velocity) + the volume's extent and two filePaths, 8 frames.
+    assert assert_stages_equal(text / "melt.usda", crate / "melt.usd") == (6 + 3) * 8
     # Mesh: extent, faceVertexCounts, faceVertexIndices, points; 8 frames.
     assert assert_stages_equal(text / "surface.usda", crate / "surface.usd") == 4 * 8
 

@@ -152,7 +152,7 @@ def bake_input(context, obj):
     finally:
         obj.evaluated_get(depsgraph).to_mesh_clear()
     out_dir = bake_directory(settings, obj.name)
-    usd_name = cache_file_stem(obj.name) + ".usda"
+    usd_name = cache_file_stem(obj.name) + ".usd"
     scene = scene_dict(settings, obj.name, fps, frames, out_dir, usd_name, float(vertices[:, 2].min()))
     return BakeInput(
         object_name=obj.name,

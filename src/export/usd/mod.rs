@@ -568,7 +568,15 @@ impl UsdCacheWriter {
         let t = frame as f64;
         let stage_name = self.layout.stage.file_name().unwrap_or_default().to_string_lossy();
         let doc = format!("viscomelt value clip: frame {frame} of the point cache {stage_name}");
-        let metadata = vec![("documentation", Value::String(doc.into())), ("endTimeCode", Value::Double(t)), ("startTimeCode", Value::Double(t))];
+        // Clips ignore layer metadata; the stage's own lets a clip open as a valid one-frame stage.
+        let metadata = vec![
+            ("defaultPrim", Value::Token("World".into())),
+            ("documentation", Value::String(doc.into())),
+            ("endTimeCode", Value::Double(t)),
+            ("metersPerUnit", Value::Double(1.0)),
+            ("startTimeCode", Value::Double(t)),
+            ("upAxis", Value::Token("Z".into())),
+        ];
         let mut world = Prim::def("Xform", "World");
         for ((name, object), &(lo, hi)) in self.prim_names.iter().zip(objects).zip(extents) {
             let mut points = Prim::def("Points", name.as_str());
@@ -675,6 +683,7 @@ fn check_vec3s(attribute: &'static str, v: &[Vec3], non_finite: &impl Fn(&'stati
 #[cfg(test)]
 mod tests {
     use super::*;
+    use std::fs;
     use std::sync::atomic::{AtomicUsize, Ordering};
 
     /// A fresh directory under the system temp dir, removed on drop.

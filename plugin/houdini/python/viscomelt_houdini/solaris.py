@@ -3,10 +3,10 @@
 Either in a Python LOP's code box::
 
     from viscomelt_houdini import solaris
-    solaris.cook(hou.pwd(), "/path/to/out/melt.usda")
+    solaris.cook(hou.pwd(), "/path/to/out/melt.usd")
 
 which sublayers the cache into the node's active layer, or from a shelf/script,
-``solaris.create_sublayer_node(hou.node("/stage"), "/path/to/out/melt.usda")``, which makes a
+``solaris.create_sublayer_node(hou.node("/stage"), "/path/to/out/melt.usd")``, which makes a
 native Sublayer LOP pointing at it.
 
 Not run: Houdini was not available where this was written (see plugin/houdini/README.md). The
