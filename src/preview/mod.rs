@@ -12,6 +12,7 @@
 
 mod raster;
 
+use std::collections::HashMap;
 use std::path::{Path, PathBuf};
 
 use glam::Vec3;
@@ -124,10 +125,13 @@ pub struct ContactSheet {
     pub temperature_range: Option<(f32, f32)>,
 }
 
+/// World-space vertices and triangles.
+type TriangleMesh = (Vec<Vec3>, Vec<[u32; 3]>);
+
 /// One panel's geometry and what the sheet needs to know about it.
 struct Panel {
     frame: CacheFrame,
-    mesh: Option<(Vec<Vec3>, Vec<[u32; 3]>)>,
+    mesh: Option<TriangleMesh>,
 }
 
 /// The view every panel shares: the union of the frames' particle bounds, seen from the front-right.
@@ -272,7 +276,7 @@ fn label(rgb: &mut [u8], width: u32, height: u32, frame: &CacheFrame, range: Opt
 }
 
 /// The level set of a frame as triangles (quads split), or `None` in a build without OpenVDB.
-fn level_set_mesh(path: &Path) -> Result<Option<(Vec<Vec3>, Vec<[u32; 3]>)>, PreviewError> {
+fn level_set_mesh(path: &Path) -> Result<Option<TriangleMesh>, PreviewError> {
     #[cfg(feature = "openvdb")]
     {
         let mesh = viscomelt_openvdb::read_level_set_mesh(path, "surface", 0.0).map_err(|e| PreviewError::LevelSet { path: path.to_path_buf(), reason: e.to_string() })?;
@@ -296,18 +300,21 @@ fn level_set_mesh(path: &Path) -> Result<Option<(Vec<Vec3>, Vec<[u32; 3]>)>, Pre
 
 /// A uniform grid over one frame's particles (cells of two spacings) for the nearest particle's
 /// temperature and the ground's contact shadow.
-struct NearestParticle<'a> {
+/// Particles (position, temperature) by grid cell.
+type Cells = HashMap<(i32, i32, i32), Vec<(Vec3, Option<f32>)>>;
+
+struct NearestParticle {
     cell: f32,
-    cells: std::collections::HashMap<(i32, i32, i32), Vec<(Vec3, Option<f32>)>>,
-    columns: std::collections::HashMap<(i32, i32), f32>,
-    _frame: std::marker::PhantomData<&'a CacheFrame>,
+    cells: Cells,
+    /// The lowest particle of each (x, y) column of cells.
+    columns: HashMap<(i32, i32), f32>,
 }
 
-impl<'a> NearestParticle<'a> {
-    fn new(frame: &'a CacheFrame, width: f32) -> Self {
+impl NearestParticle {
+    fn new(frame: &CacheFrame, width: f32) -> Self {
         let cell = 2.0 * width.max(1e-5);
-        let mut cells: std::collections::HashMap<(i32, i32, i32), Vec<(Vec3, Option<f32>)>> = std::collections::HashMap::new();
-        let mut columns: std::collections::HashMap<(i32, i32), f32> = std::collections::HashMap::new();
+        let mut cells: Cells = HashMap::new();
+        let mut columns: HashMap<(i32, i32), f32> = HashMap::new();
         for object in &frame.objects {
             for (k, &p) in object.positions.iter().enumerate() {
                 let key = ((p.x / cell).floor() as i32, (p.y / cell).floor() as i32, (p.z / cell).floor() as i32);
@@ -316,7 +323,7 @@ impl<'a> NearestParticle<'a> {
                 *low = low.min(p.z);
             }
         }
-        Self { cell, cells, columns, _frame: std::marker::PhantomData }
+        Self { cell, cells, columns }
     }
 
     fn key(&self, p: Vec3) -> (i32, i32, i32) {

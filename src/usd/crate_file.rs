@@ -283,10 +283,11 @@ impl Encoder {
                     for id in target_ids {
                         self.u32(id);
                     }
-                    let mut fields = Vec::new();
-                    fields.push(self.field("custom", rep::new(types::BOOL, rep::INLINED, 0)));
-                    fields.push(self.field("variability", rep::new(types::VARIABILITY, rep::INLINED, 1)));
-                    fields.push(self.field("targetPaths", rep::new(types::PATH_LIST_OP, 0, offset)));
+                    let fields = vec![
+                        self.field("custom", rep::new(types::BOOL, rep::INLINED, 0)),
+                        self.field("variability", rep::new(types::VARIABILITY, rep::INLINED, 1)),
+                        self.field("targetPaths", rep::new(types::PATH_LIST_OP, 0, offset)),
+                    ];
                     self.spec(property_path, spec_types::RELATIONSHIP, fields);
                 }
             }

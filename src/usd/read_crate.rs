@@ -288,7 +288,7 @@ impl Decoder<'_> {
     fn array_count(&self, c: &mut Cursor<'_>, item_bytes: usize) -> Result<usize> {
         let at = c.pos;
         let n = if self.minor < 7 { u64::from(c.u32()?) } else { c.u64()? };
-        let room = if item_bytes == 0 { c.remaining().saturating_mul(4 * 255).saturating_add(16) } else { c.remaining() / item_bytes };
+        let room = c.remaining().checked_div(item_bytes).unwrap_or_else(|| c.remaining().saturating_mul(4 * 255).saturating_add(16));
         usize::try_from(n).ok().filter(|&n| n <= room).ok_or_else(|| format!("array count {n} at offset {at} does not fit in the file"))
     }
 

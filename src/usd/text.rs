@@ -121,7 +121,7 @@ fn write_attribute(w: &mut impl Write, attribute: &Attribute<'_>, depth: usize) 
     }
     if !attribute.samples.is_empty() {
         indent(w, depth)?;
-        write!(w, "{uniform}{type_name} {name}.timeSamples = {{\n")?;
+        writeln!(w, "{uniform}{type_name} {name}.timeSamples = {{")?;
         for (time, value) in &attribute.samples {
             indent(w, depth + 1)?;
             write_f64(w, *time)?;

@@ -1180,10 +1180,20 @@ mod tests {
 
     #[test]
     fn crate_cache_reads_back_value_for_value() {
-        let tmp = TempDir::new("crate");
-        let path = tmp.0.join("melt.usd");
+        reads_back_value_for_value("melt.usd", Encoding::Crate, "usdc");
+    }
+
+    #[test]
+    fn text_cache_reads_back_value_for_value() {
+        reads_back_value_for_value("melt.usda", Encoding::Text, "usda");
+    }
+
+    /// Writes three frames (with a volume) and reads them back through [`crate::cache`].
+    fn reads_back_value_for_value(stage: &str, encoding: Encoding, clip_extension: &str) {
+        let tmp = TempDir::new("read-back");
+        let path = tmp.0.join(stage);
         let mut w = UsdCacheWriter::create(&path, settings(&["wax block", "b"], ALL)).unwrap();
-        assert_eq!(w.encoding(), Encoding::Crate);
+        assert_eq!(w.encoding(), encoding);
         w.declare_volume(&[VolumeField::Surface], 0.02).unwrap();
         let mut written = Vec::new();
         for frame in 1..=3 {
@@ -1191,7 +1201,8 @@ mod tests {
             w.write_frame_with_volume(frame, &[frame_of(&da), frame_of(&db)], Some(&format!("surface.{frame:04}.vdb"))).unwrap();
             written.push((da, db));
         }
-        assert_eq!(file_names(&tmp.0.join("melt.frames")), ["melt.0001.usdc", "melt.0002.usdc", "melt.0003.usdc", "melt.manifest.usdc"]);
+        let e = clip_extension;
+        assert_eq!(file_names(&tmp.0.join("melt.frames")), [format!("melt.0001.{e}"), format!("melt.0002.{e}"), format!("melt.0003.{e}"), format!("melt.manifest.{e}")]);
         let cache = crate::cache::PointCache::open(&path).unwrap();
         assert_eq!(cache.frames(), [1, 2, 3]);
         assert_eq!((cache.fps(), cache.start_frame(), cache.end_frame()), (24.0, 1, Some(3)));
