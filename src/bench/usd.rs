@@ -1,7 +1,8 @@
 //! `viscomelt bench --only usd`: the point cache's size and load time in both encodings.
 //!
-//! A lattice ball of about 100k particles with every optional attribute (velocities from a slow
-//! swirl, temperatures from a vertical gradient, phase from the temperature, as a melt has them) is
+//! A lattice ball of about 110k particles with every optional attribute (velocities from a slow
+//! swirl, temperatures from a vertical gradient with a per-particle scatter, phase from the
+//! temperature, as a melt has them) is
 //! written for three frames as text (`.usda`) and as crate (`.usd`). Reported per encoding: the
 //! clips' bytes per particle per frame, the writer's wall time per frame, and — when a Python with
 //! usd-core is named by the `VISCOMELT_PYTHON` environment variable — usd-core's time to open the
@@ -47,7 +48,7 @@ stage = Usd.Stage.Open(sys.argv[1])
 t1 = time.perf_counter()
 prim = stage.GetPrimAtPath("/World/ball")
 n = 0
-for attr in prim.GetAttributes():
+for attr in prim.GetAuthoredAttributes():
     value = attr.Get(2)
     n += len(value) if value is not None else 0
 t2 = time.perf_counter()
@@ -72,7 +73,9 @@ pub fn run() -> Result<Vec<UsdBenchResult>, Error> {
             let t = frame as f32 / 24.0;
             let moved: Vec<Vec3> = positions.iter().map(|&p| p + Vec3::new(-p.y, p.x, -0.2) * 0.05 * t).collect();
             let velocities: Vec<Vec3> = positions.iter().map(|&p| Vec3::new(-p.y, p.x, -0.2) * 0.05).collect();
-            let temperature: Vec<f32> = moved.iter().map(|p| 20.0 + 400.0 * (p.z + 0.0625) + 2.0 * t).collect();
+            // A gradient plus a per-particle scatter of a few tenths of a degree, as a conducting melt
+            // has: every particle's temperature differs, as in a real cache.
+            let temperature: Vec<f32> = moved.iter().enumerate().map(|(i, p)| 20.0 + 400.0 * (p.z + 0.0625) + 2.0 * t + 0.3 * ((i as f32) * 12.9898).sin()).collect();
             let phase: Vec<f32> = temperature.iter().map(|&c| ((c - 45.0) / 15.0).clamp(0.0, 1.0)).collect();
             let ids: Vec<i64> = (0..n as i64).collect();
             let object = PointsFrame { positions: &moved, velocities: Some(&velocities), ids: &ids, width: 0.0021, temperature: Some(&temperature), phase: Some(&phase) };

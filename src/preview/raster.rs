@@ -62,12 +62,12 @@ pub struct Camera {
 }
 
 impl Camera {
-    /// Frames a sphere of `radius` around `target` so it fills about 85 % of the image height, seen
+    /// Frames a sphere of `radius` around `target` so it just fills the image height, seen
     /// along `direction` (from the eye towards the target), with a 30° vertical field of view.
     pub fn framing(target: Vec3, radius: f32, direction: Vec3, width: u32, height: u32) -> Self {
         let half_fov = 15f32.to_radians();
         let forward = direction.normalize();
-        let distance = radius.max(1e-6) / (0.85 * half_fov).sin();
+        let distance = radius.max(1e-6) / half_fov.sin();
         let right = forward.cross(Vec3::Z).normalize();
         let up = right.cross(forward);
         let focal = 0.5 * height as f32 / half_fov.tan();
