@@ -9,11 +9,13 @@
 //! Scene + Particles ───────► sim::Simulation::advance_frame() ── substeps of step():
 //!     neighbours → density → strain rate → viscosity η(γ̇, J(T)) → pressure → forces
 //!     → heat (conduction, exchange, sources) → integrate → adapt dt (frames land exactly)
-//! frames ──────────────────► export: USD points (value clips, crash-safe), stats
+//! frames ──────────────────► export: USD points (value clips, crash-safe, text or crate), stats
+//! point cache ─────────────► cache: frames read back ──► preview: a contact sheet
 //! ```
 //!
-//! The modules follow that flow: [`scene`], [`mesh`], [`sim`], [`export`], and [`run`], which
-//! drives a whole scene from setup to the last frame for the CLI and the Python package.
+//! The modules follow that flow: [`scene`], [`mesh`], [`sim`], [`usd`] (the layer encodings),
+//! [`export`], [`cache`], [`preview`], and [`run`], which drives a whole scene from setup to the last
+//! frame for the CLI and the Python package.
 
 pub mod error;
 pub mod scene;

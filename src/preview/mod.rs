@@ -268,7 +268,7 @@ fn label(rgb: &mut [u8], width: u32, height: u32, frame: &CacheFrame, range: Opt
             root.draw(&Rectangle::new([(x0 + i, y0), (x0 + i + 1, y0 + bar_h)], RGBColor(c[0], c[1], c[2]).filled())).map_err(|e| font_error(e.to_string()))?;
         }
         let small = ("sans-serif", size * 0.8).into_font().color(&RGBColor(20, 20, 24));
-        let legend = format!("{a:.0} – {b:.0} °C");
+        let legend = if (b - a).abs() < 0.5 { format!("{a:.0} °C") } else { format!("{a:.0} – {b:.0} °C") };
         let (tw, _) = root.estimate_text_size(&legend, &small).map_err(|e| font_error(e.to_string()))?;
         root.draw_text(&legend, &small, (x0 + bar_w - tw as i32, y0 - (size * 0.95) as i32)).map_err(|e| font_error(e.to_string()))?;
     }
