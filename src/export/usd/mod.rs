@@ -72,6 +72,7 @@ use glam::Vec3;
 
 use crate::usd::{Attribute, Encoding, Layer, Prim, Property, Value};
 use clips::ClipLayout;
+#[cfg(feature = "openvdb")]
 pub(crate) use clips::is_frame_number;
 
 /// Errors of the USD point-cache writer. Every variant names the file it was writing (or would have
