@@ -16,11 +16,11 @@ fi
 cargo build --release --bin viscomelt
 cargo test --release
 
-# The Python package: one wheel (maturin, through pip; it reuses target/), installed into .venv.
-# Its build time is printed: the CI budget counts it.
+# The Python package: one self-contained wheel (maturin through pip, reusing target/, then auditwheel
+# repair: tools/build-wheel.sh), installed into .venv. Its build and repair times and sizes are printed:
+# the CI budget counts them.
 wheel_started=$SECONDS
-rm -f target/wheels/viscomelt-*.whl
-.venv/bin/python -m pip wheel . --no-deps --quiet --disable-pip-version-check -w target/wheels
+bash tools/build-wheel.sh .venv/bin/python
 .venv/bin/python -m pip install --quiet --disable-pip-version-check --force-reinstall --no-deps target/wheels/viscomelt-*.whl
 echo "tests/run.sh: viscomelt wheel built and installed in $((SECONDS - wheel_started)) s" >&2
 

@@ -18,7 +18,8 @@ import numpy as np
 import pytest
 
 REPO = Path(__file__).resolve().parents[2]
-ARTIFACTS = Path(__file__).resolve().parent / "artifacts"
+# What the tests make for people to look at (CI keeps target/artifacts).
+ARTIFACTS = REPO / "target" / "artifacts"
 
 _HOME = Path(tempfile.mkdtemp(prefix="viscomelt-blender-home-"))
 for _variable in ("BLENDER_USER_CONFIG", "BLENDER_USER_SCRIPTS", "BLENDER_USER_EXTENSIONS", "BLENDER_USER_DATAFILES"):

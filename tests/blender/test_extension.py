@@ -6,7 +6,9 @@ run the operator's `execute`, which drives the same worker thread through the sa
 (start, update, finish) that the modal operator polls, and drive `BakeSession` directly for cancel.
 """
 
+import ctypes
 import os
+import time
 from pathlib import Path
 
 import bpy
@@ -18,6 +20,7 @@ from conftest import (
     SPHERE_CENTER,
     WAX_LIQUIDUS,
     Usd,
+    UsdGeom,
     cloud_positions,
     make_block,
     make_bunny,
@@ -225,6 +228,48 @@ def test_bundled_wheel_provides_viscomelt(extension):
     assert bpy.types.VISCOMELT_PT_physics.bl_context == "physics"
 
 
+def mapped_files():
+    """The files mapped into this process (/proc/self/maps)."""
+    mapped = set()
+    for line in Path("/proc/self/maps").read_text().splitlines():
+        fields = line.split(maxsplit=5)
+        if len(fields) == 6 and fields[5].startswith("/"):
+            mapped.add(Path(fields[5]))
+    return mapped
+
+
+def test_bundled_libraries_replace_the_hidden_system_ones(extension):
+    """tests/blender/run.sh hides the system's copies of the libraries the wheel bundles (OpenVDB 10,
+    TBB, blosc, ...): they cannot be loaded here, and viscomelt runs on the copies the extension
+    installed with its wheel (viscomelt.libs/ beside the package)."""
+    import viscomelt
+    import viscomelt._core  # noqa: F401  (loads the bundled libraries)
+
+    hidden = [Path(p) for p in os.environ.get("VISCOMELT_HIDDEN_LIBS", "").split(":") if p]
+    assert any(p.name.startswith("libopenvdb.so.10") for p in hidden), f"run through tests/blender/run.sh: {hidden}"
+    for path in hidden:
+        with pytest.raises(OSError, match="file too short"):
+            ctypes.CDLL(str(path))
+    with pytest.raises(OSError, match="file too short"):
+        ctypes.CDLL("libopenvdb.so.10.0")  # by soname, through the loader's cache
+
+    libs = Path(viscomelt.__file__).resolve().parent.parent / "viscomelt.libs"
+    extensions_root = Path(bpy.utils.user_resource("EXTENSIONS")).resolve()
+    assert extensions_root in libs.parents
+    bundled = {libs / name for name in os.listdir(libs)}
+    assert len(bundled) == len(hidden), (sorted(bundled), hidden)
+    mapped = mapped_files()
+    assert bundled <= mapped, sorted(bundled - mapped)
+    assert not mapped & set(hidden)
+    # The one OpenVDB 10 in the process is the wheel's; Blender's own OpenVDB (12) sits beside it.
+    openvdb = sorted(p for p in mapped if p.name.startswith("libopenvdb"))
+    print("OpenVDB libraries mapped:", [str(p) for p in openvdb])
+    ours = [p for p in openvdb if ".so.10." in p.name]
+    assert len(ours) == 1 and ours[0].parent == libs, openvdb
+    blender_lib = Path(bpy.utils.resource_path("LOCAL")).resolve().parent / "lib"
+    assert all(p.parent == blender_lib for p in openvdb if p not in ours), openvdb
+
+
 def test_bake_suzanne_gradient(empty_scene, tmp_path):
     obj = make_suzanne()
     spacing = 0.01
@@ -235,7 +280,7 @@ def test_bake_suzanne_gradient(empty_scene, tmp_path):
     check_bake(obj, tmp_path, "Suzanne", spacing, (1000, 3000), cold_motion_limit=0.5 * spacing)
 
 
-def test_bake_bunny_vertex_group_and_render(empty_scene, tmp_path):
+def test_bake_bunny_vertex_group(empty_scene, tmp_path):
     obj = make_bunny()
     spacing = 0.0075
     # Weight = height fraction: weight 0 (20 °C) at the base, weight 1 (80 °C) at the ear tips.
@@ -249,51 +294,202 @@ def test_bake_bunny_vertex_group_and_render(empty_scene, tmp_path):
     settings.vertex_low, settings.vertex_high = 20.0, 80.0
     assert bpy.ops.viscomelt.bake() == {"FINISHED"}
     # The bunny sits on a broad base: its cold part stays within a tenth of a spacing.
-    cloud = check_bake(obj, tmp_path, "bunny", spacing, (1000, 3000), cold_motion_limit=0.1 * spacing)
-
-    image = render_png(cloud, ARTIFACTS / "bunny_melt.png")
-    pixels = np.array(image.pixels[:], dtype=np.float32).reshape(image.size[1], image.size[0], 4)
-    luminance = pixels[..., :3].mean(axis=2)
-    background = np.median(luminance[0, :])  # the top row sees only the world colour
-    covered = np.abs(luminance - background) > 0.05
-    # The bunny fills a good part of the 160×120 frame but not all of it.
-    assert 0.02 < covered.mean() < 0.9, covered.mean()
+    check_bake(obj, tmp_path, "bunny", spacing, (1000, 3000), cold_motion_limit=0.1 * spacing)
 
 
-def render_png(cloud, path):
-    """Renders the current frame with Cycles on the CPU (160×120, 8 samples) to `path`; returns the
-    image read back from the file."""
+RENDER_WIDTH, RENDER_HEIGHT = 640, 360
+# The demo scene (examples/demo.toml) at a coarser spacing and for its first second (24 of 48 frames),
+# so that the bake stays within the test budget: about 3,000 particles instead of 9,900.
+DEMO_SPACING = 0.006
+DEMO_FRAMES = 24
+
+
+def test_render_demo_surface(empty_scene, tmp_path, extension):
+    """The demo's melt (the bunny in paraffin wax, 20 °C at its base to 75 °C at its ear tips, on the
+    ground) baked with the surface mesh on: the mesh comes in animated and bound to the timeline, and
+    Cycles renders it at 640 × 360 in the extension's wax material, to target/artifacts/blender_surface.png.
+    Checks the silhouette against the mesh projected through the camera and the colour against wax."""
+    obj = make_bunny()
+    settings = configure(obj, tmp_path, DEMO_SPACING)
+    settings.gradient_from, settings.gradient_to = 20.0, 75.0
+    settings.surface_transfer = 10.0
+    settings.friction = 0.5
+    settings.write_volume = False
+    settings.write_mesh = True
+    settings.use_scene_frame_range = False
+    settings.frame_start, settings.frame_end = 1, DEMO_FRAMES
+    started, started_cpu = time.perf_counter(), time.process_time()
+    assert bpy.ops.viscomelt.bake() == {"FINISHED"}
+    bake_seconds, bake_cpu = time.perf_counter() - started, time.process_time() - started_cpu
+
+    mesh_path = Path(settings.cache_mesh_path)
+    assert mesh_path.is_file() and mesh_path.parent == Path(settings.cache_usd_path).parent
+    surfaces = [o for o in settings.result_collection.objects if o.type == "MESH"]
+    assert len(surfaces) == 1, [(o.name, o.type) for o in settings.result_collection.objects]
+    surface = surfaces[0]
+    caches = [m.cache_file for m in surface.modifiers if m.type == "MESH_SEQUENCE_CACHE"]
+    assert len(caches) == 1 and Path(bpy.path.abspath(caches[0].filepath)) == mesh_path
+    assert surface.active_material.name == "viscomelt paraffin_wax surface"
+    # Scene frame f shows the stage's mesh of frame f, vertex for vertex.
+    stage = Usd.Stage.Open(str(mesh_path))
+    stage_points = UsdGeom.Mesh(stage.GetPrimAtPath("/World/surface")).GetPointsAttr()
+    tops = []
+    for scene_frame in (1, DEMO_FRAMES // 2, DEMO_FRAMES):
+        vertices, triangles = surface_mesh(surface, scene_frame)
+        expected = np.array(stage_points.Get(scene_frame), dtype=np.float64)
+        assert vertices.shape == expected.shape, (scene_frame, vertices.shape, expected.shape)
+        assert np.abs(vertices - expected).max() < 1e-6, scene_frame
+        tops.append(vertices[:, 2].max())
+    print(f"demo surface: top {np.round(tops, 4).tolist()} m at frames 1, {DEMO_FRAMES // 2}, {DEMO_FRAMES}")
+    # The molten ears slump: the top comes down by over a centimetre in the first second.
+    assert tops[0] - tops[-1] > 0.01, tops
+
+    for other in settings.result_collection.objects:
+        other.hide_render = other is not surface
+    camera = frame_camera(vertices)
+    rgba_path = tmp_path / "surface_rgba.png"
+    started, started_cpu = time.perf_counter(), time.process_time()
+    render_cycles(rgba_path)
+    render_seconds, render_cpu = time.perf_counter() - started, time.process_time() - started_cpu
+    rgba = read_png(rgba_path)
+    print(
+        f"demo surface: bake {bake_seconds:.1f} s ({bake_cpu:.1f} s CPU), render {render_seconds:.1f} s "
+        f"({render_cpu:.1f} s CPU) at {RENDER_WIDTH} x {RENDER_HEIGHT}"
+    )
+
+    # The object covers the pixels the mesh projects onto, and only those.
+    covered = rgba[..., 3] > 0.5
+    expected = silhouette(project_to_pixels(camera, vertices), triangles)
+    overlap = (covered & expected).sum() / (covered | expected).sum()
+    print(f"demo surface: covers {covered.mean():.4f} of the frame, projected mesh {expected.mean():.4f}, overlap {overlap:.4f}")
+    assert 0.1 < expected.mean() < 0.6, expected.mean()
+    assert abs(covered.mean() / expected.mean() - 1.0) < 0.03, (covered.mean(), expected.mean())
+    assert overlap > 0.95, overlap
+
+    # Wax: a warm off-white, red over green over blue with blue at 70-95 % of red (a grey material
+    # gives equal channels, an orange or brown one less blue), light but not blown out (measured
+    # 0.675, 0.627, 0.565).
+    red, green, blue = rgba[rgba[..., 3] > 0.99, :3].mean(axis=0)
+    print(f"demo surface: mean colour of the object (display RGB) {red:.3f} {green:.3f} {blue:.3f}")
+    assert red > green > blue, (red, green, blue)
+    assert 0.5 < red < 0.9 and 0.7 < blue / red < 0.95, (red, green, blue)
+
+    # The README shows docs/blender_surface.png, a copy of this one.
+    save_over_background(rgba, ARTIFACTS / "blender_surface.png")
+
+    # Freeing the bake removes the mesh, its cache file and the mesh stage with its clips.
+    clips = mesh_path.parent / f"{mesh_path.stem}.frames"
+    assert len(list(clips.glob("*"))) == DEMO_FRAMES
+    extension.results.free_bake(bpy.context, obj)
+    assert not mesh_path.exists() and not clips.exists() and not bpy.data.cache_files
+    assert [m.name for m in bpy.data.meshes] == [obj.data.name] and settings.cache_mesh_path == ""
+
+
+def frame_camera(vertices):
+    """A 50 mm camera looking at the points from the front right, above, framing them with a margin."""
     scene = bpy.context.scene
-    camera_data = bpy.data.cameras.new("camera")
-    camera = bpy.data.objects.new("camera", camera_data)
+    scene.render.resolution_x, scene.render.resolution_y = RENDER_WIDTH, RENDER_HEIGHT
+    scene.render.resolution_percentage = 100
+    camera = bpy.data.objects.new("camera", bpy.data.cameras.new("camera"))
+    camera.data.lens = 50.0
     scene.collection.objects.link(camera)
-    positions = cloud_positions(cloud, FRAME_END)
-    target = Vector(((positions.min(axis=0) + positions.max(axis=0)) / 2).tolist())
-    camera.location = target + Vector((0.0, -0.4, 0.12))
-    camera.rotation_euler = (target - camera.location).to_track_quat("-Z", "Y").to_euler()
     scene.camera = camera
-    sun_data = bpy.data.lights.new("sun", type="SUN")
-    sun_data.energy = 4.0
-    sun = bpy.data.objects.new("sun", sun_data)
-    sun.rotation_euler = (np.radians(40.0), np.radians(20.0), 0.0)
-    scene.collection.objects.link(sun)
+    low, high = vertices.min(axis=0), vertices.max(axis=0)
+    center = Vector(((low + high) / 2).tolist())
+    view = Vector((-0.55, 1.0, -0.45)).normalized()
+    camera.rotation_euler = view.to_track_quat("-Z", "Y").to_euler()
+    corners = [Vector((x, y, z)) for x in (low[0], high[0]) for y in (low[1], high[1]) for z in (low[2], high[2])]
+    bpy.context.view_layer.update()
+    location, _ = camera.camera_fit_coords(bpy.context.evaluated_depsgraph_get(), [c for v in corners for c in v])
+    camera.location = center + (Vector(location) - center) * 1.12
+    bpy.context.view_layer.update()
+    return camera
+
+
+def render_cycles(path):
+    """Renders the scene's camera with Cycles on the CPU (16 samples, denoised, transparent film) and
+    a key, a rim and a world light to `path`."""
+    scene = bpy.context.scene
+    for name, energy, rotation in (("key", 3.5, (50.0, 0.0, -35.0)), ("rim", 2.5, (60.0, 0.0, 160.0))):
+        light = bpy.data.objects.new(name, bpy.data.lights.new(name, type="SUN"))
+        light.data.energy = energy
+        light.rotation_euler = tuple(np.radians(rotation))
+        scene.collection.objects.link(light)
     world = bpy.data.worlds.new("world")
     if world.node_tree is None:  # Blender < 5 makes worlds without nodes
         world.use_nodes = True
-    world.node_tree.nodes["Background"].inputs["Color"].default_value = (0.02, 0.02, 0.03, 1.0)
+    world.node_tree.nodes["Background"].inputs["Color"].default_value = (0.12, 0.13, 0.15, 1.0)
     scene.world = world
     scene.render.engine = "CYCLES"
     scene.cycles.device = "CPU"
-    scene.cycles.samples = 8
-    scene.render.resolution_x, scene.render.resolution_y = 160, 120
-    scene.render.resolution_percentage = 100
+    scene.cycles.samples = 16
+    scene.cycles.use_denoising = True
+    scene.render.film_transparent = True
     scene.render.image_settings.file_format = "PNG"
-    path.parent.mkdir(parents=True, exist_ok=True)
+    scene.render.image_settings.color_mode = "RGBA"
     path.unlink(missing_ok=True)
     scene.render.filepath = str(path)
     bpy.ops.render.render(write_still=True)
     assert path.is_file() and path.stat().st_size > 0
-    return bpy.data.images.load(str(path))
+
+
+def read_png(path):
+    """(height, width, 4) display RGBA in [0, 1] of an 8-bit PNG, bottom row first (Blender's order)."""
+    image = bpy.data.images.load(str(path))
+    try:
+        width, height = image.size
+        pixels = np.empty(width * height * 4, dtype=np.float32)
+        image.pixels.foreach_get(pixels)
+    finally:
+        bpy.data.images.remove(image)
+    return pixels.reshape(height, width, 4)
+
+
+def project_to_pixels(camera, points):
+    """Pixel coordinates (x right, y up, from the bottom-left corner) of world points seen by `camera`."""
+    depsgraph = bpy.context.evaluated_depsgraph_get()
+    projection = np.array(camera.calc_matrix_camera(depsgraph, x=RENDER_WIDTH, y=RENDER_HEIGHT))
+    view = np.array(camera.matrix_world.inverted())
+    clip = np.c_[points, np.ones(len(points))] @ (projection @ view).T
+    ndc = clip[:, :2] / clip[:, 3:4]
+    return (ndc + 1.0) / 2.0 * np.array([RENDER_WIDTH, RENDER_HEIGHT])
+
+
+def silhouette(pixels, triangles, batch=4000):
+    """(height, width) mask of the pixels the projected triangles cover: each triangle is sampled on a
+    barycentric grid finer than half a pixel and every sample marks its pixel."""
+    corners = [pixels[triangles[:, k]] for k in range(3)]
+    longest = max(np.linalg.norm(corners[(k + 1) % 3] - corners[k], axis=1).max() for k in range(3))
+    steps = int(np.ceil(2.0 * longest)) + 1
+    u, v = np.meshgrid(np.linspace(0.0, 1.0, steps + 1), np.linspace(0.0, 1.0, steps + 1))
+    inside = u + v <= 1.0 + 1e-9
+    u, v = u[inside], v[inside]
+    mask = np.zeros((RENDER_HEIGHT, RENDER_WIDTH), dtype=bool)
+    for start in range(0, len(triangles), batch):
+        a, b, c = (corner[start : start + batch, None, :] for corner in corners)
+        samples = (a + u[None, :, None] * (b - a) + v[None, :, None] * (c - a)).reshape(-1, 2)
+        column, row = np.floor(samples).astype(np.int64).T
+        keep = (column >= 0) & (column < RENDER_WIDTH) & (row >= 0) & (row < RENDER_HEIGHT)
+        mask[row[keep], column[keep]] = True
+    return mask
+
+
+def save_over_background(rgba, path):
+    """Writes the render over a flat grey-blue to `path` (an opaque PNG, as the README shows it)."""
+    background = np.array([0.16, 0.17, 0.19], dtype=np.float32)
+    alpha = rgba[..., 3:4]
+    opaque = np.concatenate([rgba[..., :3] * alpha + background * (1.0 - alpha), np.ones_like(alpha)], axis=2)
+    image = bpy.data.images.new("blender_surface", width=RENDER_WIDTH, height=RENDER_HEIGHT, alpha=False)
+    try:
+        image.pixels.foreach_set(opaque.astype(np.float32).ravel())
+        path.parent.mkdir(parents=True, exist_ok=True)
+        partial = path.with_name(f".{path.name}.part")
+        image.filepath_raw = str(partial)
+        image.file_format = "PNG"
+        image.save()
+        os.replace(partial, path)
+    finally:
+        bpy.data.images.remove(image)
 
 
 def test_cancel_after_frame_two(empty_scene, tmp_path, extension):

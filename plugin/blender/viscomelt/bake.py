@@ -21,17 +21,30 @@ def import_viscomelt():
     return viscomelt
 
 
+# The outputs that need viscomelt's OpenVDB feature: the level-set volume and the surface mesh.
+LEVEL_SET_OUTPUTS = ("vdb", "mesh")
+
+
 def parse_scene(viscomelt, scene):
-    """(the `viscomelt.Scene`, whether it writes the VDB volume). A viscomelt build without OpenVDB
-    refuses `[output] vdb`; the bake then goes on with the points alone rather than failing."""
+    """(the `viscomelt.Scene`, whether it writes the level-set outputs it asks for). A viscomelt build
+    without OpenVDB refuses `[output] vdb` and `mesh`; the bake then goes on with the points alone
+    rather than failing."""
+    asked = [key for key in LEVEL_SET_OUTPUTS if key in scene["output"]]
     try:
-        return viscomelt.Scene.from_dict(scene), "vdb" in scene["output"]
+        return viscomelt.Scene.from_dict(scene), bool(asked)
     except viscomelt.SceneError:
-        if "vdb" not in scene["output"]:
+        if not asked:
             raise
-    points_only = {**scene, "output": {k: v for k, v in scene["output"].items() if k != "vdb"}}
-    # Raises again if the scene is refused for another reason than the volume.
+    points_only = {**scene, "output": {k: v for k, v in scene["output"].items() if k not in LEVEL_SET_OUTPUTS}}
+    # Raises again if the scene is refused for another reason than the level sets.
     return viscomelt.Scene.from_dict(points_only), False
+
+
+def surface_mesh_path(usd_path):
+    """The surface mesh stage a bake writes beside its point cache `<stem>.<ext>`: `<stem>_surface.<ext>`
+    (its clips in `<stem>_surface.frames/`)."""
+    usd = Path(usd_path)
+    return usd.with_name(f"{usd.stem}_surface{usd.suffix}")
 
 
 class BakeJob:
@@ -47,13 +60,13 @@ class BakeJob:
         self._frames = bake_input.frames
         self._summary = None
         self._error = None
-        self.volume_written = False
+        self.level_sets_written = False
         self._thread = threading.Thread(target=self._run, name=f"viscomelt bake {bake_input.object_name}", daemon=True)
 
     def start(self):
         viscomelt = import_viscomelt()
         # Parsed on the caller's thread so a bad scene fails before any thread exists.
-        self._scene, self.volume_written = parse_scene(viscomelt, self.bake_input.scene)
+        self._scene, self.level_sets_written = parse_scene(viscomelt, self.bake_input.scene)
         self._viscomelt = viscomelt
         self._thread.start()
 
@@ -111,15 +124,17 @@ class BakeJob:
 
 def remove_cache_files(usd_path):
     """Deletes what a bake wrote for the stage `usd_path`: the stage, its `<stem>.frames` clip folder,
-    the `<stem>.*.vdb` sequence, then the folder if nothing else is left in it."""
+    the `<stem>.*.vdb` sequence, the surface mesh stage and its clips, then the folder if nothing else
+    is left in it."""
     usd = Path(usd_path)
     if not usd.name:
         return
     folder = usd.parent
-    usd.unlink(missing_ok=True)
-    clips = folder / f"{usd.stem}.frames"
-    if clips.is_dir():
-        shutil.rmtree(clips)
+    for stage in (usd, surface_mesh_path(usd)):
+        stage.unlink(missing_ok=True)
+        clips = folder / f"{stage.stem}.frames"
+        if clips.is_dir():
+            shutil.rmtree(clips)
     for volume in folder.glob(f"{usd.stem}.*.vdb"):
         volume.unlink()
     if folder.is_dir() and not any(folder.iterdir()):

@@ -81,8 +81,10 @@ class BakeSession:
         settings.cache_start_frame = self.input.frame_start
         frame, _ = self.job.progress()
         settings.cache_frames = frame
+        mesh_path = self.input.mesh_path if self.job.level_sets_written and frame else None
+        settings.cache_mesh_path = mesh_path or ""
         settings.result_collection = results.import_cache(
-            context, settings.cache_usd_path, self.input.frame_start, self.object_name
+            context, settings.cache_usd_path, self.input.frame_start, self.object_name, mesh_path, settings.material
         )
         # The importer makes its objects active; the panel stays on the baked object.
         context.view_layer.objects.active = obj
@@ -92,7 +94,7 @@ class BakeSession:
         settings.cache_has_volume = any(o.type == "VOLUME" for o in settings.result_collection.objects)
         settings.progress = 1.0 if not summary.cancelled else settings.progress
         status = f"Cancelled after {frame} frames" if summary.cancelled else f"Baked {frame} frames"
-        if settings.write_volume and not self.job.volume_written:
+        if (settings.write_volume or settings.write_mesh) and not self.job.level_sets_written:
             status += " (points only: this viscomelt build has no OpenVDB)"
         settings.status = status
         return summary

@@ -99,6 +99,13 @@ class ViscomeltObjectSettings(bpy.types.PropertyGroup):
         "OpenVDB bakes the points alone and says so",
         default=True,
     )
+    write_mesh: BoolProperty(
+        name="Surface Mesh",
+        description="Also write viscomelt's surface mesh of the level set per frame and load it as an animated "
+        "mesh in a material of the preset's look, instead of meshing the volume in Blender; a viscomelt build "
+        "without OpenVDB bakes the points alone and says so",
+        default=False,
+    )
     hide_source: BoolProperty(name="Hide Source", description="Hide the mesh once the bake is loaded", default=True)
 
     # Bake state: written by the bake, shown by the panel.
@@ -111,6 +118,7 @@ class ViscomeltObjectSettings(bpy.types.PropertyGroup):
     cache_start_frame: IntProperty(default=1)
     cache_frames: IntProperty(default=0)
     cache_has_volume: BoolProperty(default=False)
+    cache_mesh_path: StringProperty(subtype="FILE_PATH", default="")
     result_collection: PointerProperty(type=bpy.types.Collection)
 
 

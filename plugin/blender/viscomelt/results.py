@@ -27,13 +27,12 @@ def bind_to_timeline(obj, frame_offset):
         obj.data.sequence_mode = "EXTEND"
 
 
-def import_cache(context, usd_path, frame_start, object_name):
-    """Imports the stage at `usd_path` into its own collection and binds it so that cache frame 1 is
-    scene frame `frame_start`; returns the collection. The points come in as a point cloud, a
-    `UsdVol.Volume` as a volume object reading the .vdb sequence, with a mesh of its level set."""
+def import_stage(usd_path, frame_start, collection):
+    """Imports the stage at `usd_path` into `collection`, bound so that cache frame 1 is scene frame
+    `frame_start`; returns the new objects."""
     before = set(bpy.data.objects)
     result = bpy.ops.wm.usd_import(
-        filepath=usd_path,
+        filepath=str(usd_path),
         set_frame_range=False,
         import_materials=False,
         relative_path=bool(bpy.data.filepath),
@@ -41,15 +40,31 @@ def import_cache(context, usd_path, frame_start, object_name):
     if "FINISHED" not in result:
         raise RuntimeError(f"the USD import of {usd_path} did not finish ({result})")
     imported = [obj for obj in bpy.data.objects if obj not in before]
-    collection = bpy.data.collections.new(collection_name(object_name))
-    context.scene.collection.children.link(collection)
     for obj in imported:
         for owner in list(obj.users_collection):
             owner.objects.unlink(obj)
         collection.objects.link(obj)
         bind_to_timeline(obj, frame_start - 1)
+    return imported
+
+
+def import_cache(context, usd_path, frame_start, object_name, mesh_path=None, material="paraffin_wax"):
+    """Imports the stage at `usd_path` into its own collection and binds it so that cache frame 1 is
+    scene frame `frame_start`; returns the collection. The points come in as a point cloud, a
+    `UsdVol.Volume` as a volume object reading the .vdb sequence. The melt's surface comes from the
+    surface mesh stage `mesh_path` when the bake wrote one (an animated mesh in the colours of the
+    preset `material`), else from a mesh of the volume's level set."""
+    collection = bpy.data.collections.new(collection_name(object_name))
+    context.scene.collection.children.link(collection)
+    imported = import_stage(usd_path, frame_start, collection)
+    for obj in imported:
         if obj.type == "POINTCLOUD":
             obj.data.materials.append(melt_material())
+    if mesh_path is not None:
+        for obj in import_stage(mesh_path, frame_start, collection):
+            if obj.type == "MESH":
+                obj.data.materials.append(surface_material(material))
+        return collection
     context.view_layer.update()
     depsgraph = context.evaluated_depsgraph_get()
     for volume in [obj for obj in imported if obj.type == "VOLUME"]:
@@ -100,6 +115,37 @@ def melt_material():
     return material
 
 
+# Surface colours by material preset (linear RGB), subsurface weight, radius (m) and roughness: wax is
+# a warm off-white that scatters light a centimetre deep, chocolate a dark brown that barely does, lava
+# crust a dull near-black.
+SURFACE_LOOKS = {
+    "paraffin_wax": ((0.85, 0.68, 0.45), 1.0, 0.01, 0.35),
+    "chocolate": ((0.10, 0.045, 0.02), 0.15, 0.002, 0.3),
+    "basaltic_lava": ((0.03, 0.028, 0.026), 0.0, 0.001, 0.8),
+}
+
+
+def surface_material(preset):
+    """A Principled BSDF material in the look of the preset's material (SURFACE_LOOKS)."""
+    name = f"viscomelt {preset} surface"
+    material = bpy.data.materials.get(name)
+    if material is not None:
+        return material
+    color, subsurface, radius, roughness = SURFACE_LOOKS[preset]
+    material = bpy.data.materials.new(name)
+    if material.node_tree is None:  # Blender < 5 makes materials without nodes
+        material.use_nodes = True
+    shader = material.node_tree.nodes.get("Principled BSDF") or material.node_tree.nodes.new("ShaderNodeBsdfPrincipled")
+    shader.inputs["Base Color"].default_value = (*color, 1.0)
+    shader.inputs["Roughness"].default_value = roughness
+    shader.inputs["Subsurface Weight"].default_value = subsurface
+    # Red light travels furthest in wax and chocolate (the warm glow of a lit candle's edge).
+    shader.inputs["Subsurface Radius"].default_value = (1.0, 0.6, 0.35)
+    shader.inputs["Subsurface Scale"].default_value = radius
+    material.diffuse_color = (*color, 1.0)
+    return material
+
+
 def free_bake(context, obj):
     """Removes what the bake of `obj` brought in and wrote: the imported objects, their cache-file
     data, the collection, and the cache files."""
@@ -128,6 +174,7 @@ def free_bake(context, obj):
     settings.cache_usd_path = ""
     settings.cache_frames = 0
     settings.cache_has_volume = False
+    settings.cache_mesh_path = ""
     settings.status = ""
     settings.progress = 0.0
     obj.hide_set(False)

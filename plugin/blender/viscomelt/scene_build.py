@@ -9,6 +9,8 @@ from dataclasses import dataclass
 import bpy
 import numpy as np
 
+from .bake import surface_mesh_path
+
 
 class BakeSetupError(Exception):
     """A setting or the object cannot make a scene; the message names the field."""
@@ -24,6 +26,8 @@ class BakeInput:
     meshes: dict
     out_dir: str
     usd_path: str
+    # The surface mesh stage the scene asks for ([output] mesh), or None.
+    mesh_path: str | None
     frame_start: int
     frames: int
 
@@ -121,6 +125,8 @@ def scene_dict(settings, object_name, fps, frames, out_dir, usd_name, lowest_z):
     if settings.write_volume:
         # Named after the stage, so freeing the bake finds the sequence (bake.remove_cache_files).
         scene["output"]["vdb"] = {"pattern": f"{os.path.splitext(usd_name)[0]}.####.vdb"}
+    if settings.write_mesh:
+        scene["output"]["mesh"] = surface_mesh_path(usd_name).name
     if settings.ground != "NONE":
         height = lowest_z if settings.ground == "BASE" else settings.ground_height
         collider = {"ground": {"height": height}, "friction": settings.friction}
@@ -160,6 +166,7 @@ def bake_input(context, obj):
         meshes={obj.name: (vertices, triangles, temperatures)},
         out_dir=out_dir,
         usd_path=os.path.join(out_dir, usd_name),
+        mesh_path=os.path.join(out_dir, scene["output"]["mesh"]) if "mesh" in scene["output"] else None,
         frame_start=frame_start,
         frames=frames,
     )

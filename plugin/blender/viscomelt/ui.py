@@ -69,6 +69,7 @@ class VISCOMELT_PT_physics(bpy.types.Panel):
             frames.prop(settings, "frame_end")
         column.prop(settings, "bake_directory")
         column.prop(settings, "write_volume")
+        column.prop(settings, "write_mesh")
         column.prop(settings, "hide_source")
 
         layout.separator()
