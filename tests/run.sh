@@ -13,7 +13,10 @@ if [ ! -x .venv/bin/python ]; then
 fi
 .venv/bin/python -m pip install --quiet --disable-pip-version-check -r tests/python/requirements.txt
 
-cargo build --release --bin viscomelt
+# --workspace unifies the dependencies' features as the wheel's build (python/, which depends on the whole
+# crate) does, so the wheel below reuses this build's viscomelt library (and the OpenVDB shim) instead of
+# compiling it a second time; tests/python/conftest.py builds the same way.
+cargo build --release --workspace --bin viscomelt
 cargo test --release
 
 # The Python package: one self-contained wheel (maturin through pip, reusing target/, then auditwheel

@@ -63,7 +63,8 @@ def viscomelt_bin() -> Path:
             pytest.fail(f"VISCOMELT_BIN={override} does not exist")
         return binary
     build = subprocess.run(
-        ["cargo", "build", "--release", "--bin", "viscomelt"],
+        # --workspace as tests/run.sh builds it: the features of the wheel's build, so nothing recompiles.
+        ["cargo", "build", "--release", "--workspace", "--bin", "viscomelt"],
         cwd=REPO,
         capture_output=True,
         text=True,
