@@ -253,9 +253,15 @@ def test_bundled_libraries_replace_the_hidden_system_ones(extension):
     with pytest.raises(OSError, match="file too short"):
         ctypes.CDLL("libopenvdb.so.10.0")  # by soname, through the loader's cache
 
-    libs = Path(viscomelt.__file__).resolve().parent.parent / "viscomelt.libs"
+    site_packages = Path(viscomelt.__file__).resolve().parent.parent
+    libs = site_packages / "viscomelt.libs"
     extensions_root = Path(bpy.utils.user_resource("EXTENSIONS")).resolve()
     assert extensions_root in libs.parents
+    # Blender installed the repaired wheel the zip bundles, not a linux_x86_64 build.
+    wheel_info = (site_packages / "viscomelt-0.1.0.dist-info" / "WHEEL").read_text().splitlines()
+    tags = [line.removeprefix("Tag: ") for line in wheel_info if line.startswith("Tag: ")]
+    assert tags == [Path(os.environ["VISCOMELT_WHEEL"]).stem.split("-", 2)[2]], tags
+    assert tags[0].startswith("cp311-abi3-manylinux_2_"), tags
     bundled = {libs / name for name in os.listdir(libs)}
     assert len(bundled) == len(hidden), (sorted(bundled), hidden)
     mapped = mapped_files()
@@ -379,7 +385,7 @@ def test_render_demo_surface(empty_scene, tmp_path, extension):
 
     # Freeing the bake removes the mesh, its cache file and the mesh stage with its clips.
     clips = mesh_path.parent / f"{mesh_path.stem}.frames"
-    assert len(list(clips.glob("*"))) == DEMO_FRAMES
+    assert len(list(clips.glob(f"{mesh_path.stem}.[0-9]*"))) == DEMO_FRAMES  # one clip per frame, and a manifest
     extension.results.free_bake(bpy.context, obj)
     assert not mesh_path.exists() and not clips.exists() and not bpy.data.cache_files
     assert [m.name for m in bpy.data.meshes] == [obj.data.name] and settings.cache_mesh_path == ""
