@@ -13,7 +13,10 @@ if [ ! -x .venv/bin/python ]; then
 fi
 .venv/bin/python -m pip install --quiet --disable-pip-version-check -r tests/python/requirements.txt
 
-cargo build --release --bin viscomelt
+# --workspace unifies the dependencies' features as the wheel's build (python/, which depends on the whole
+# crate) does, so the wheel below reuses this build's viscomelt library (and the OpenVDB shim) instead of
+# compiling it a second time; tests/python/conftest.py builds the same way.
+cargo build --release --workspace --bin viscomelt
 cargo test --release
 
 # A picture for CI to keep: the level-set test scene (8 frames, crate cache) and its contact sheet.
@@ -22,11 +25,11 @@ sed 's/^usd = .*/usd = "melt.usd"/; s/^mesh = .*//' tests/data/vdb_melt.toml > t
 target/release/viscomelt run target/artifacts/vdb_melt.toml --out target/artifacts/melt --quiet
 target/release/viscomelt preview target/artifacts/melt/melt.usd --frames 1,3,6,8 --out target/artifacts/preview.png
 
-# The Python package: one wheel (maturin, through pip; it reuses target/), installed into .venv.
-# Its build time is printed: the CI budget counts it.
+# The Python package: one self-contained wheel (maturin through pip, reusing target/, then auditwheel
+# repair: tools/build-wheel.sh), installed into .venv. Its build and repair times and sizes are printed:
+# the CI budget counts them.
 wheel_started=$SECONDS
-rm -f target/wheels/viscomelt-*.whl
-.venv/bin/python -m pip wheel . --no-deps --quiet --disable-pip-version-check -w target/wheels
+bash tools/build-wheel.sh .venv/bin/python
 .venv/bin/python -m pip install --quiet --disable-pip-version-check --force-reinstall --no-deps target/wheels/viscomelt-*.whl
 echo "tests/run.sh: viscomelt wheel built and installed in $((SECONDS - wheel_started)) s" >&2
 
