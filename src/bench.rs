@@ -9,6 +9,7 @@ use crate::mesh::TriMesh;
 use crate::scene::{self, Scene, SceneSource};
 use crate::sim::{Simulation, Stage};
 
+pub mod memory;
 pub mod stiff;
 
 const DEMO_SCENE: &str = include_str!("../examples/demo.toml");
@@ -122,6 +123,8 @@ pub struct BenchReport {
     pub stiff: Vec<stiff::StiffResult>,
     /// Level sets per frame (empty in a build without the `openvdb` feature).
     pub level_sets: Vec<LevelSetBenchResult>,
+    /// `check`'s memory estimate against measured peaks ([`memory`]; only with `--only memory`).
+    pub memory: Vec<memory::MemoryResult>,
 }
 
 impl BenchReport {
@@ -149,6 +152,9 @@ impl BenchReport {
         }
         if !self.stiff.is_empty() {
             out.push_str(&stiff::table(&self.stiff));
+        }
+        if !self.memory.is_empty() {
+            out.push_str(&memory::table(&self.memory));
         }
         if !self.level_sets.is_empty() {
             out.push_str(&format!(
@@ -222,9 +228,9 @@ pub fn measure_level_set(name: &str, particles: usize, frames: u32) -> Result<Le
             let t = Instant::now();
             let path = writer.write(frame, &level_set)?;
             write_s += t.elapsed().as_secs_f64();
-            file_bytes = std::fs::metadata(&path).map_err(|source| VdbError::Io { path: path.clone(), source })?.len();
+            file_bytes = std::fs::metadata(&path).map_err(|error| VdbError::Io { path: path.clone(), error })?.len();
             let t = Instant::now();
-            let mesh = level_set.to_mesh(0.0).map_err(|source| VdbError::OpenVdb { frame, source })?;
+            let mesh = level_set.to_mesh(0.0).map_err(|error| VdbError::OpenVdb { frame, error })?;
             mesh_s += t.elapsed().as_secs_f64();
             active_voxels = level_set.active_voxel_count();
             mesh_faces = mesh.quads.len() + mesh.triangles.len();
@@ -314,7 +320,13 @@ pub fn run_benchmarks(steps: u32, only: Option<&str>) -> Result<BenchReport, Err
         .collect::<Result<Vec<_>, _>>()?;
     #[cfg(not(feature = "openvdb"))]
     let level_sets = Vec::new();
+    // Minutes of child runs: only when asked for by name.
+    let memory = match only {
+        Some(filter) if filter.contains("memory") => memory::run_all(filter)?,
+        _ => Vec::new(),
+    };
     Ok(BenchReport {
+        memory,
         stiff,
         cores: std::thread::available_parallelism().map_or(1, usize::from),
         threads: rayon::current_num_threads(),

@@ -124,6 +124,10 @@ where
     match execute(cli) {
         Ok(()) => 0,
         Err(error) => {
+            if let Some(stopped) = error.downcast_ref::<Stopped>() {
+                eprintln!("{stopped}");
+                return crate::interrupt::Interrupt::exit_status(stopped.signal);
+            }
             eprintln!("error: {error:#}");
             let bad_input = error.downcast_ref::<crate::Error>().is_some_and(crate::Error::is_bad_input);
             if bad_input { 2 } else { 1 }
@@ -197,8 +201,39 @@ fn validate(stress: bool, cases: Vec<crate::validate::Case>, out: &std::path::Pa
     Ok(())
 }
 
+/// A run that SIGINT or SIGTERM ended at a substep, after its summary was printed: exit status 128 + signal.
+#[derive(Debug)]
+struct Stopped {
+    signal: i32,
+    /// The frame in progress, dropped.
+    frame: u32,
+    usd_path: PathBuf,
+}
+
+impl std::fmt::Display for Stopped {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        let name = match self.signal {
+            crate::interrupt::SIGINT => "SIGINT".to_owned(),
+            crate::interrupt::SIGTERM => "SIGTERM".to_owned(),
+            other => format!("signal {other}"),
+        };
+        write!(
+            f,
+            "viscomelt: stopped by {name} during frame {}; it was dropped, frames 1 to {} are in {}",
+            self.frame,
+            self.frame - 1,
+            self.usd_path.display()
+        )
+    }
+}
+
+impl std::error::Error for Stopped {}
+
 fn run(scene: &Scene, flags: &OutputFlags, mesh: Option<crate::mesh::TriMesh>) -> anyhow::Result<()> {
-    let options = RunOptions { out_dir: flags.out.clone(), frames: flags.frames };
+    let interrupt = crate::interrupt::Interrupt::new();
+    // SIGINT and SIGTERM end the run at the next substep (see `crate::interrupt`).
+    let _signals = crate::interrupt::SignalGuard::install(&interrupt, &[crate::interrupt::SIGINT, crate::interrupt::SIGTERM]).context("cannot install the SIGINT/SIGTERM handlers")?;
+    let options = RunOptions { out_dir: flags.out.clone(), frames: flags.frames, interrupt: Some(interrupt) };
     let frames = options.frames.unwrap_or(scene.scene.frames);
     let bar = if flags.quiet || flags.json {
         ProgressBar::hidden()
@@ -231,7 +266,10 @@ fn run(scene: &Scene, flags: &OutputFlags, mesh: Option<crate::mesh::TriMesh>) -
     } else if !flags.quiet {
         print_summary(&summary);
     }
-    Ok(())
+    match summary.interrupted {
+        Some(signal) => Err(Stopped { signal, frame: summary.last_frame.frame + 1, usd_path: summary.usd_path }.into()),
+        None => Ok(()),
+    }
 }
 
 fn summary_json(summary: &RunSummary) -> serde_json::Value {
@@ -245,13 +283,15 @@ fn summary_json(summary: &RunSummary) -> serde_json::Value {
         "stages": summary.stages,
         "last_frame": summary.last_frame,
         "notes": summary.notes,
+        "interrupted": summary.interrupted,
     })
 }
 
 fn print_summary(summary: &RunSummary) {
     println!(
-        "wrote {} ({} frames, {} particles, {} boundary particles) in {:.1} s, {} steps",
+        "wrote {} ({} of {} frames, {} particles, {} boundary particles) in {:.1} s, {} steps",
         summary.usd_path.display(),
+        summary.last_frame.frame,
         summary.frames,
         summary.particles,
         summary.boundary_particles,
@@ -284,17 +324,28 @@ fn print_summary(summary: &RunSummary) {
 }
 
 fn check(path: &std::path::Path) -> anyhow::Result<()> {
+    // What the program itself occupies (code, libraries), before any scene is read: a run has it too.
+    let program = crate::sim::memory::resident_bytes();
     let scene = scene::from_toml_file(path).map_err(crate::Error::from)?;
     let simulation = Simulation::new(&scene).map_err(crate::Error::from).with_context(|| path.display().to_string())?;
     let particles = simulation.particles().len();
     let boundary = simulation.boundary().len();
-    let bytes = particles * crate::sim::BYTES_PER_PARTICLE + boundary * 32;
+    let estimate = simulation.memory_estimate(&crate::sim::memory::Methods::of_scene(&scene));
+    let mib = |bytes: f64| bytes / 1048576.0;
     println!("{}: ok", path.display());
     for (name, count) in simulation.object_names().iter().zip(&simulation.setup_report().particles_per_object) {
         println!("  object {name:?}: {count} particles");
     }
     println!("  {particles} particles, {boundary} boundary particles");
-    println!("  memory estimate: {:.1} MiB", bytes as f64 / 1048576.0);
+    println!(
+        "  memory estimate: {:.1} MiB peak resident ({:.1} MiB of arrays: {:.0} B per particle with {:.1} neighbour pairs each, {:.0} fluid-boundary pairs; {:.1} MiB the program itself)",
+        mib(estimate.heap_bytes() + program.unwrap_or(0) as f64),
+        mib(estimate.heap_bytes()),
+        estimate.peak_bytes_per_particle(),
+        estimate.pairs_per_particle,
+        estimate.wall_pairs,
+        mib(program.unwrap_or(0) as f64),
+    );
     for note in crate::run::setup_notes(&scene, &simulation) {
         println!("  note: {note}");
     }

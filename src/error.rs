@@ -19,6 +19,9 @@ pub enum Error {
     /// The reference or stress suite could not run or write its report.
     #[error(transparent)]
     Validate(#[from] crate::validate::ValidateError),
+    /// A benchmark's child process could not be run or read.
+    #[error(transparent)]
+    Bench(#[from] crate::bench::memory::BenchError),
 }
 
 impl Error {
@@ -26,9 +29,13 @@ impl Error {
     pub fn is_bad_input(&self) -> bool {
         match self {
             Error::Scene(_) | Error::Mesh(_) => true,
-            Error::Sim(e) => !matches!(e, crate::sim::SimError::Unstable { .. } | crate::sim::SimError::Threads { .. }),
+            Error::Sim(e) => !matches!(
+                e,
+                crate::sim::SimError::Unstable { .. } | crate::sim::SimError::Threads { .. } | crate::sim::SimError::Interrupted { .. }
+            ),
             Error::Export(_) => true,
             Error::Validate(e) => matches!(e, crate::validate::ValidateError::Write { .. }),
+            Error::Bench(_) => false,
         }
     }
 }

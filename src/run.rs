@@ -6,9 +6,10 @@ use std::path::PathBuf;
 use std::time::Instant;
 
 use crate::Error;
+use crate::interrupt::Interrupt;
 use crate::export::{FrameExport, StageSettings, StatsWriter, UsdCacheWriter, requested_attributes};
 use crate::scene::Scene;
-use crate::sim::{FrameStats, Simulation, StageTimes};
+use crate::sim::{FrameStats, SimError, Simulation, StageTimes};
 
 /// Overrides of a scene's output settings for one run.
 #[derive(Debug, Clone, Default)]
@@ -17,6 +18,9 @@ pub struct RunOptions {
     pub out_dir: Option<PathBuf>,
     /// Frame count instead of `[scene] frames`.
     pub frames: Option<u32>,
+    /// Checked after every substep: once raised, the run stops there, drops the frame in progress and
+    /// returns its summary with [`RunSummary::interrupted`] set (every finished frame stays written).
+    pub interrupt: Option<Interrupt>,
 }
 
 /// What a run did.
@@ -26,7 +30,7 @@ pub struct RunSummary {
     pub particles: usize,
     /// Boundary particles.
     pub boundary_particles: usize,
-    /// Frames written (frame 1 included).
+    /// Frames in the run (frame 1 included); `last_frame.frame` is the last one written.
     pub frames: u32,
     /// Steps taken.
     pub steps: u64,
@@ -43,6 +47,9 @@ pub struct RunSummary {
     /// Whether the progress callback stopped the run before its last frame (every frame
     /// written so far stays readable).
     pub cancelled: bool,
+    /// The signal number (or other value) of the [`RunOptions::interrupt`] that stopped the run at a
+    /// substep; the frame in progress then was dropped.
+    pub interrupted: Option<i32>,
 }
 
 /// Progress after each written frame.
@@ -80,6 +87,18 @@ pub fn setup_notes(scene: &Scene, simulation: &Simulation) -> Vec<String> {
                 report.open_edges[i],
                 100.0 * report.ambiguous_fraction[i]
             ));
+        }
+    }
+    for (i, object) in scene.objects.iter().enumerate() {
+        if report.reoriented[i] > 0 {
+            notes.push(format!("object {:?}: {} triangles faced the other way from the rest of their shell and were flipped", object.name, report.reoriented[i]));
+        }
+        let covered = report.covered[i];
+        if covered.by_objects > 0 {
+            notes.push(format!("object {:?}: {} particles started inside an earlier object and were left out", object.name, covered.by_objects));
+        }
+        if covered.by_colliders > 0 {
+            notes.push(format!("object {:?}: {} particles started inside a collider and were left out", object.name, covered.by_colliders));
         }
     }
     if let Some(heat) = simulation.settings().heat
@@ -151,8 +170,26 @@ pub fn run_scene_with_meshes(
     };
     write_frame(&simulation, &mut writer)?;
     let mut cancelled = progress(Progress { frame: 1, frames, stats: simulation.frame_stats() }).is_break();
+    let pending = || options.interrupt.as_ref().and_then(Interrupt::pending);
+    let interrupt = options.interrupt.clone();
+    let mut stop_at_substep = move |simulation: &mut Simulation| match interrupt.as_ref().and_then(Interrupt::pending) {
+        Some(_) => Err(SimError::Interrupted { frame: simulation.clock().frame + 1 }),
+        None => Ok(()),
+    };
+    let mut interrupted = None;
     while !cancelled && !simulation.finished() {
-        simulation.advance_frame()?;
+        if let Some(signal) = pending() {
+            interrupted = Some(signal);
+            break;
+        }
+        match simulation.advance_frame_with(&mut stop_at_substep) {
+            Ok(_) => {}
+            Err(SimError::Interrupted { .. }) => {
+                interrupted = pending();
+                break;
+            }
+            Err(error) => return Err(error.into()),
+        }
         write_frame(&simulation, &mut writer)?;
         cancelled = progress(Progress { frame: simulation.clock().frame, frames, stats: simulation.frame_stats() }).is_break();
     }
@@ -169,5 +206,6 @@ pub fn run_scene_with_meshes(
         last_frame: simulation.frame_stats().clone(),
         notes,
         cancelled,
+        interrupted,
     })
 }

@@ -15,6 +15,8 @@
 //! centred), 8 · height/s for an axis-aligned cylinder (8 in-plane images, every layer alike). The
 //! tests assert six such standard deviations at two spacings each.
 
+mod common;
+
 use std::f64::consts::PI;
 use std::path::{Path, PathBuf};
 
@@ -53,13 +55,6 @@ fn fit_size(mesh: &TriMesh, size: f32) -> TriMesh {
     )
 }
 
-/// Six standard deviations of the random-sign lattice error model with `symmetry` identical mirror
-/// images per cut cell (module docs).
-fn lattice_tolerance(area: f64, spacing: f64, symmetry: f64) -> f64 {
-    let cut_cells = 3f64.sqrt() * area / (spacing * spacing);
-    6.0 * spacing.powi(3) / 12f64.sqrt() * (symmetry * cut_cells).sqrt()
-}
-
 fn lattice_volume(sample: &LatticeSample, spacing: f32) -> f64 {
     sample.positions.len() as f64 * f64::from(spacing).powi(3)
 }
@@ -72,7 +67,7 @@ fn assert_lattice_volume(
     symmetry: f64,
 ) {
     let measured = lattice_volume(sample, spacing);
-    let tolerance = lattice_tolerance(area, f64::from(spacing), symmetry);
+    let tolerance = common::lattice_tolerance(area, f64::from(spacing), symmetry);
     let worst_case = 3f64.sqrt() / 2.0 * area * f64::from(spacing);
     let error = (measured - volume).abs();
     println!(
@@ -596,7 +591,7 @@ fn open_sphere_still_samples() {
         let sample = mesh::sample_mesh(&open, spacing).expect("an open mesh still samples");
         let measured = lattice_volume(&sample, spacing);
         let volume = closed.signed_volume();
-        let tolerance = lattice_tolerance(closed.surface_area(), f64::from(spacing), 4.0)
+        let tolerance = common::lattice_tolerance(closed.surface_area(), f64::from(spacing), 4.0)
             + pyramid
             + sample.ambiguous as f64 * f64::from(spacing).powi(3);
         println!(

@@ -16,6 +16,9 @@ fi
 cargo build --release --bin viscomelt
 cargo test --release
 
+# A fixed-time run of the fuzz targets (about a minute of fuzzing, plus their nightly build).
+bash tests/fuzz.sh
+
 # The Python package: one wheel (maturin, through pip; it reuses target/), installed into .venv.
 # Its build time is printed: the CI budget counts it.
 wheel_started=$SECONDS

@@ -30,7 +30,8 @@ pub struct RunSummary {
     wall_seconds: f64,
     /// The USD stage written.
     usd_path: PathBuf,
-    /// Whether the progress callback ended the run early (every frame written stays readable).
+    /// Whether the progress callback, or a SIGINT whose Python handler did not raise, ended the run early
+    /// (every frame written stays readable).
     cancelled: bool,
     /// Notes worth showing a user (open meshes, a thermal time scale).
     notes: Vec<String>,
@@ -71,7 +72,9 @@ pub fn run(
         return Err(crate::errors::SceneError::new_err("run(): frames must be at least 1"));
     }
     let meshes = convert::meshes_from_py(meshes, &scene.inner)?;
-    let options = RunOptions { out_dir, frames };
+    let interrupt = viscomelt::interrupt::Interrupt::new();
+    let signals = crate::simulation::sigint_guard(py, &interrupt)?;
+    let options = RunOptions { out_dir, frames, interrupt: Some(interrupt) };
     let scene = scene.inner.clone();
     let mut raised: Option<PyErr> = None;
     let result = py.detach(|| {
@@ -87,10 +90,16 @@ pub fn run(
         };
         viscomelt::run::run_scene_with_meshes(&scene, &options, meshes, &mut on_frame)
     });
+    drop(signals);
     if let Some(error) = raised {
         return Err(error);
     }
     let summary = result.map_err(to_py)?;
+    // Ctrl-C stopped the run at a substep: Python's handler raises (KeyboardInterrupt by default); one that
+    // does not leaves the run cancelled, its finished frames written.
+    if summary.interrupted.is_some() {
+        py.check_signals()?;
+    }
     let last_frame = summary.last_frame.frame;
     Ok(RunSummary {
         particles: summary.particles,
@@ -100,7 +109,7 @@ pub fn run(
         steps: summary.steps,
         wall_seconds: summary.wall_seconds,
         usd_path: summary.usd_path,
-        cancelled: summary.cancelled,
+        cancelled: summary.cancelled || summary.interrupted.is_some(),
         notes: summary.notes,
         stats: convert::stats_to_py(py, &summary.last_frame)?.unbind(),
         stages: convert::stages_to_py(py, &summary.stages)?.unbind(),

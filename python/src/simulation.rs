@@ -22,6 +22,7 @@ use pyo3::exceptions::PyTypeError;
 use pyo3::prelude::*;
 use pyo3::types::PyDict;
 
+use viscomelt::interrupt::{Interrupt, SIGINT, SignalGuard};
 use viscomelt::sim::SimError;
 
 use crate::convert;
@@ -193,6 +194,17 @@ impl Simulation {
     }
 }
 
+/// A SIGINT handler that raises `interrupt` and chains to Python's own, while Python handles SIGINT itself
+/// (its default raises KeyboardInterrupt); none where SIGINT is ignored or left to the default action.
+pub(crate) fn sigint_guard(py: Python<'_>, interrupt: &Interrupt) -> PyResult<Option<SignalGuard>> {
+    let signal = py.import("signal")?;
+    let current = signal.call_method1("getsignal", (signal.getattr("SIGINT")?,))?;
+    if current.is_none() || current.eq(signal.getattr("SIG_DFL")?)? || current.eq(signal.getattr("SIG_IGN")?)? {
+        return Ok(None);
+    }
+    Ok(Some(SignalGuard::install(interrupt, &[SIGINT])?))
+}
+
 fn stepping_error() -> PyErr {
     SimulationError::new_err("the simulation is advancing in another thread; read it from a hook or after advance_frame returns")
 }
@@ -274,21 +286,34 @@ impl Simulation {
         };
         let owner = slf.clone().unbind();
         let mut raised: Option<PyErr> = None;
-        let raised_slot = &mut raised;
+        let mut interrupted: Option<PyErr> = None;
+        let (raised_slot, interrupted_slot) = (&mut raised, &mut interrupted);
+        let interrupt = Interrupt::new();
+        let signals = sigint_guard(py, &interrupt)?;
         let (sim, result) = py.detach(move || {
-            let result = if hooks.is_empty() {
-                sim.advance_frame().cloned()
-            } else {
-                sim.advance_frame_with(&mut |lent: &mut viscomelt::Simulation| {
+            let result = sim
+                .advance_frame_with(&mut |lent: &mut viscomelt::Simulation| {
+                    let frame = lent.clock().frame + 1;
+                    // The GIL is taken only when a signal came: Python's handler decides what it means.
+                    if interrupt.pending().is_some() {
+                        interrupt.clear();
+                        if let Err(error) = Python::attach(|py| py.check_signals()) {
+                            *interrupted_slot = Some(error);
+                            return Err(SimError::Interrupted { frame });
+                        }
+                    }
+                    if hooks.is_empty() {
+                        return Ok(());
+                    }
                     Python::attach(|py| call_substep_hooks(py, &owner, &hooks, lent)).map_err(|error| {
                         *raised_slot = Some(error);
-                        SimError::Unsupported { field: "substep_hook", message: "a substep hook raised an exception".to_owned() }
+                        SimError::Interrupted { frame }
                     })
                 })
-                .cloned()
-            };
+                .cloned();
             (sim, result)
         });
+        drop(signals);
         let (frame, time) = (sim.clock().frame, sim.clock().time);
         {
             let mut inner = lock(&this.inner);
@@ -296,6 +321,10 @@ impl Simulation {
                 Err(error @ SimError::Unstable { .. }) if raised.is_none() => State::Failed(sim, error.to_string()),
                 _ => State::Ready(sim),
             };
+        }
+        if let Some(error) = interrupted {
+            annotate(py, &error, format!("raised by a signal during frame {} of viscomelt.Simulation (t = {time:.6} s); the next advance_frame finishes that frame", frame + 1));
+            return Err(error);
         }
         if let Some(error) = raised {
             annotate(py, &error, format!("raised in a substep hook of viscomelt.Simulation during frame {} (t = {time:.6} s); the next advance_frame finishes that frame", frame + 1));

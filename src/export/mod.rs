@@ -10,7 +10,7 @@ pub mod vdb;
 #[cfg(feature = "openvdb")]
 pub mod surface;
 
-use std::io::Write;
+use std::io::{Seek, Write};
 use std::path::{Path, PathBuf};
 
 use glam::Vec3;
@@ -31,8 +31,8 @@ pub enum ExportError {
     #[error(transparent)]
     Vdb(#[from] vdb::VdbError),
     /// The statistics file.
-    #[error("[output] field `stats`: cannot write {}: {source}", path.display())]
-    Stats { path: PathBuf, source: std::io::Error },
+    #[error("[output] field `stats`: cannot write {}: {error}", path.display())]
+    Stats { path: PathBuf, error: std::io::Error },
 }
 
 /// One frame's per-point arrays in id order.
@@ -116,22 +116,31 @@ pub fn requested_attributes(scene: &Scene) -> PointAttributes {
     }
 }
 
-/// Appends frame statistics as JSON lines, flushed per frame so a cut-off run keeps them.
+/// Appends frame statistics as JSON lines, written per frame so a cut-off run keeps them.
 pub struct StatsWriter {
     path: PathBuf,
     file: std::fs::File,
+    /// Bytes of whole lines written.
+    length: u64,
 }
 
 impl StatsWriter {
     /// Creates (truncates) `path`.
     pub fn create(path: &Path) -> Result<Self, ExportError> {
-        let file = std::fs::File::create(path).map_err(|source| ExportError::Stats { path: path.to_path_buf(), source })?;
-        Ok(Self { path: path.to_path_buf(), file })
+        let file = std::fs::File::create(path).map_err(|error| ExportError::Stats { path: path.to_path_buf(), error })?;
+        Ok(Self { path: path.to_path_buf(), file, length: 0 })
     }
 
-    /// Writes one frame's line.
+    /// Writes one frame's line. A write that fails part-way (a full disk) is cut back to the last whole
+    /// line, so that readers of the file never meet half a line.
     pub fn write(&mut self, stats: &FrameStats) -> Result<(), ExportError> {
-        let line = serde_json::to_string(stats).expect("frame stats serialise");
-        writeln!(self.file, "{line}").map_err(|source| ExportError::Stats { path: self.path.clone(), source })
+        let mut line = serde_json::to_string(stats).expect("frame stats serialise");
+        line.push('\n');
+        if let Err(error) = self.file.write_all(line.as_bytes()) {
+            let _ = self.file.set_len(self.length).and_then(|()| self.file.seek(std::io::SeekFrom::Start(self.length)));
+            return Err(ExportError::Stats { path: self.path.clone(), error });
+        }
+        self.length += line.len() as u64;
+        Ok(())
     }
 }

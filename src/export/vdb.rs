@@ -42,11 +42,11 @@ pub const HALF_WIDTH_VOXELS: f64 = 3.0;
 #[derive(Debug, thiserror::Error)]
 pub enum VdbError {
     /// OpenVDB failed for a frame.
-    #[error("[output] vdb: frame {frame}: {source}")]
-    OpenVdb { frame: i64, source: OpenVdbError },
+    #[error("[output] vdb: frame {frame}: {error}")]
+    OpenVdb { frame: i64, error: OpenVdbError },
     /// The file or its directory could not be written.
-    #[error("[output] field `vdb`: cannot write {}: {source}", path.display())]
-    Io { path: PathBuf, source: std::io::Error },
+    #[error("[output] field `vdb`: cannot write {}: {error}", path.display())]
+    Io { path: PathBuf, error: std::io::Error },
 }
 
 /// The level-set parameters in force for a scene.
@@ -179,7 +179,7 @@ pub struct LevelSetBuilder {
 impl LevelSetBuilder {
     /// Measures the erosion for `settings` ([`calibrated_erosion`]).
     pub fn new(settings: LevelSetSettings) -> Result<Self, VdbError> {
-        let erosion = calibrated_erosion(&settings).map_err(|source| VdbError::OpenVdb { frame: 0, source })?;
+        let erosion = calibrated_erosion(&settings).map_err(|error| VdbError::OpenVdb { frame: 0, error })?;
         Ok(Self { settings, erosion })
     }
 
@@ -197,7 +197,7 @@ impl LevelSetBuilder {
     /// position) and `settings.temperature`, adds the temperature grid.
     pub fn build(&self, frame: i64, positions: &[Vec3], temperatures: Option<&[f32]>) -> Result<LevelSet, VdbError> {
         let settings = &self.settings;
-        let wrap = |source| VdbError::OpenVdb { frame, source };
+        let wrap = |error| VdbError::OpenVdb { frame, error };
         let xyz: Vec<[f32; 3]> = positions.iter().map(|p| p.to_array()).collect();
         let (mut level_set, _skipped) =
             LevelSet::from_particles(&xyz, settings.particle_radius, settings.voxel_size, HALF_WIDTH_VOXELS).map_err(wrap)?;
@@ -330,7 +330,7 @@ impl VdbSequenceWriter {
         let parent = sample.parent().unwrap_or(dir).to_path_buf();
         let io_error = |path: &Path| {
             let path = path.to_path_buf();
-            move |source| VdbError::Io { path, source }
+            move |error| VdbError::Io { path, error }
         };
         fs::create_dir_all(&parent).map_err(io_error(&parent))?;
         let file_pattern = Path::new(pattern).file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default();
@@ -365,15 +365,15 @@ impl VdbSequenceWriter {
     pub fn write(&self, frame: i64, level_set: &LevelSet) -> Result<PathBuf, VdbError> {
         let path = self.path(frame);
         let tmp = temp_path(&path);
-        let io_error = |source| VdbError::Io { path: path.clone(), source };
-        if let Err(source) = level_set.write(&tmp) {
+        let io_error = |error| VdbError::Io { path: path.clone(), error };
+        if let Err(error) = level_set.write(&tmp) {
             let _ = fs::remove_file(&tmp);
-            return Err(VdbError::OpenVdb { frame, source });
+            return Err(VdbError::OpenVdb { frame, error });
         }
         let landed = File::open(&tmp).and_then(|f| f.sync_all()).and_then(|()| fs::rename(&tmp, &path));
-        if let Err(source) = landed {
+        if let Err(error) = landed {
             let _ = fs::remove_file(&tmp);
-            return Err(io_error(source));
+            return Err(io_error(error));
         }
         if let Some(parent) = path.parent()
             && let Ok(dir) = File::open(parent)
@@ -515,7 +515,7 @@ impl SurfaceExport {
             relative = Some(from_stage);
         }
         if let Some((writer, adaptivity)) = &mut self.mesh {
-            let mesh = level_set.to_mesh(*adaptivity).map_err(|source| VdbError::OpenVdb { frame, source })?;
+            let mesh = level_set.to_mesh(*adaptivity).map_err(|error| VdbError::OpenVdb { frame, error })?;
             writer.write_frame(frame, &mesh)?;
         }
         Ok(relative)

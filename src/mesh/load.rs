@@ -25,9 +25,9 @@ use super::{MeshError, TriMesh};
 ///
 /// The result passes the checks of [`TriMesh::from_arrays`].
 pub fn load(path: &Path) -> Result<TriMesh, MeshError> {
-    let bytes = std::fs::read(path).map_err(|source| MeshError::Io {
+    let bytes = std::fs::read(path).map_err(|error| MeshError::Io {
         path: path.to_path_buf(),
-        source,
+        error,
     })?;
     load_bytes(path, &bytes)
 }
@@ -67,55 +67,57 @@ fn parse_error(path: &Path, line: Option<usize>, detail: impl Into<String>) -> M
     }
 }
 
-/// Turns polygons (already checked against the vertex count) into a validated mesh.
-fn from_polygons(
-    path: &Path,
-    vertices: Vec<Vec3>,
-    polygons: &[Vec<u32>],
-) -> Result<TriMesh, MeshError> {
-    let mut triangles = Vec::with_capacity(polygons.len());
-    let mut skipped = 0;
-    for polygon in polygons {
-        match polygon.as_slice() {
-            [first, rest @ ..] if rest.len() >= 2 => {
-                triangles.extend(rest.windows(2).map(|pair| [*first, pair[0], pair[1]]));
-            }
-            _ => skipped += 1,
-        }
-    }
-    let mut mesh = TriMesh::from_arrays(vertices, triangles, Some(path.to_path_buf()))?;
-    // Faces with fewer than three corners have no area; count them with the dropped degenerates.
-    mesh.dropped_degenerate += skipped;
-    Ok(mesh)
+/// Triangles of polygons fan-triangulated as they are read, each index checked against the vertex
+/// count, so that no per-polygon list is kept (a file of empty or huge polygons costs what it holds).
+struct FanTriangles<'a> {
+    path: &'a Path,
+    vertex_count: usize,
+    triangles: Vec<[u32; 3]>,
+    /// Polygons with fewer than three corners (no area).
+    skipped: usize,
+    /// Polygons pushed so far: the index of the next one in the file.
+    polygons: usize,
 }
 
-/// Checks each polygon's indices against the vertex count, reporting the polygon's index in the file.
-fn check_indices(
-    path: &Path,
-    polygons: &[Vec<i64>],
-    vertex_count: usize,
-) -> Result<Vec<Vec<u32>>, MeshError> {
-    polygons
-        .iter()
-        .enumerate()
-        .map(|(face, polygon)| {
-            polygon
-                .iter()
-                .map(|&index| {
-                    usize::try_from(index)
-                        .ok()
-                        .filter(|&i| i < vertex_count)
-                        .map(|i| i as u32)
-                        .ok_or(MeshError::IndexOutOfRange {
-                            path: Some(path.to_path_buf()),
-                            face,
-                            index,
-                            vertex_count,
-                        })
-                })
-                .collect()
-        })
-        .collect()
+impl<'a> FanTriangles<'a> {
+    fn new(path: &'a Path, vertex_count: usize) -> Self {
+        Self { path, vertex_count, triangles: Vec::new(), skipped: 0, polygons: 0 }
+    }
+
+    /// Adds one polygon's corners; an index that is negative or not below the vertex count is an
+    /// error naming the polygon's index in the file.
+    fn push(&mut self, corners: impl IntoIterator<Item = i64>) -> Result<(), MeshError> {
+        let face = self.polygons;
+        self.polygons += 1;
+        let (mut first, mut previous, mut count) = (0, 0, 0usize);
+        for index in corners {
+            let checked = usize::try_from(index).ok().filter(|&i| i < self.vertex_count).ok_or(MeshError::IndexOutOfRange {
+                path: Some(self.path.to_path_buf()),
+                face,
+                index,
+                vertex_count: self.vertex_count,
+            })? as u32;
+            match count {
+                0 => first = checked,
+                1 => {}
+                _ => self.triangles.push([first, previous, checked]),
+            }
+            previous = checked;
+            count += 1;
+        }
+        if count < 3 {
+            self.skipped += 1;
+        }
+        Ok(())
+    }
+
+    /// The validated mesh over `vertices`.
+    fn into_mesh(self, vertices: Vec<Vec3>) -> Result<TriMesh, MeshError> {
+        let mut mesh = TriMesh::from_arrays(vertices, self.triangles, Some(self.path.to_path_buf()))?;
+        // Faces with fewer than three corners have no area; count them with the dropped degenerates.
+        mesh.dropped_degenerate += self.skipped;
+        Ok(mesh)
+    }
 }
 
 fn load_obj(path: &Path, bytes: &[u8]) -> Result<TriMesh, MeshError> {
@@ -255,6 +257,7 @@ fn load_ply(path: &Path, bytes: &[u8]) -> Result<TriMesh, MeshError> {
     let ignored_parser = Parser::<PlyIgnored>::new();
     let mut reader = Reader::new(bytes);
     let header = vertex_parser.read_header(&mut reader).map_err(ply_error)?;
+    check_ply_counts(path, &header, reader.get_ref().len())?;
 
     let vertex_element = header
         .elements
@@ -314,19 +317,62 @@ fn load_ply(path: &Path, bytes: &[u8]) -> Result<TriMesh, MeshError> {
     let (Some(vertices), Some(faces)) = (vertices, faces) else {
         return Err(parse_error(path, None, "PLY: vertex or face data missing"));
     };
-    let polygons: Vec<Vec<i64>> = faces.into_iter().map(|face| face.indices).collect();
-    let polygons = check_indices(path, &polygons, vertices.len())?;
+    let mut fan = FanTriangles::new(path, vertices.len());
+    for face in faces {
+        fan.push(face.indices)?;
+    }
     let temperatures: Option<Vec<f32>> =
         has_temperature.then(|| vertices.iter().map(|vertex| vertex.temperature).collect());
     let positions = vertices
         .iter()
         .map(|vertex| Vec3::from_array(vertex.position))
         .collect();
-    let mut mesh = from_polygons(path, positions, &polygons)?;
+    let mut mesh = fan.into_mesh(positions)?;
     if let Some(temperatures) = temperatures {
         mesh.set_vertex_values(temperatures)?;
     }
     Ok(mesh)
+}
+
+/// Refuses a PLY header whose element counts need more bytes than follow it, before ply-rs-bw reads (and
+/// reserves for) them: each element takes at least one byte, in binary the sum of its scalars and list
+/// counts, in ascii a digit and a separator per property. So the work and the memory of the payload are
+/// bounded by the file's size, whatever the header claims (an element with no properties is otherwise
+/// read `count` times from no bytes at all).
+fn check_ply_counts(path: &Path, header: &ply_rs_bw::ply::Header, payload_bytes: usize) -> Result<(), MeshError> {
+    use ply_rs_bw::ply::{Encoding, PropertyType, ScalarType};
+    let scalar_bytes = |scalar: &ScalarType| match scalar {
+        ScalarType::Char | ScalarType::UChar => 1,
+        ScalarType::Short | ScalarType::UShort => 2,
+        ScalarType::Int | ScalarType::UInt | ScalarType::Float => 4,
+        ScalarType::Double => 8,
+    };
+    let mut needed = 0usize;
+    for (name, element) in &header.elements {
+        let per_element = match header.encoding {
+            Encoding::Ascii => 2 * element.properties.len(),
+            Encoding::BinaryBigEndian | Encoding::BinaryLittleEndian => element
+                .properties
+                .values()
+                .map(|property| match &property.data_type {
+                    PropertyType::Scalar(scalar) | PropertyType::List(scalar, _) => scalar_bytes(scalar),
+                })
+                .sum(),
+        }
+        .max(1);
+        needed = element.count.checked_mul(per_element).and_then(|bytes| bytes.checked_add(needed)).unwrap_or(usize::MAX);
+        if needed > payload_bytes {
+            return Err(parse_error(
+                path,
+                None,
+                format!(
+                    "PLY: the header declares {} `{name}` elements (at least {per_element} bytes each), more than the {payload_bytes} bytes after the header hold",
+                    element.count
+                ),
+            ));
+        }
+    }
+    Ok(())
 }
 
 /// Size of a binary STL: 80-byte header, u32 count, 50 bytes per triangle.
@@ -402,14 +448,13 @@ fn load_off(path: &Path, bytes: &[u8]) -> Result<TriMesh, MeshError> {
             ),
         )
     })?;
-    let (vertices, polygons) = parse_off(path, text)?;
-    let polygons = check_indices(path, &polygons, vertices.len())?;
-    from_polygons(path, vertices, &polygons)
+    let (vertices, fan) = parse_off(path, text)?;
+    fan.into_mesh(vertices)
 }
 
-/// Parses OFF text into vertices and polygons (indices unchecked). Line-based, as colours after the
+/// Parses OFF text into vertices and fan-triangulated polygons. Line-based, as colours after the
 /// indices make the format ambiguous otherwise.
-fn parse_off(path: &Path, text: &str) -> Result<(Vec<Vec3>, Vec<Vec<i64>>), MeshError> {
+fn parse_off<'a>(path: &'a Path, text: &str) -> Result<(Vec<Vec3>, FanTriangles<'a>), MeshError> {
     let mut lines = text
         .lines()
         .enumerate()
@@ -482,7 +527,9 @@ fn parse_off(path: &Path, text: &str) -> Result<(Vec<Vec3>, Vec<Vec<i64>>), Mesh
         }
         vertices.push(Vec3::from_array(coordinates));
     }
-    let mut polygons = Vec::with_capacity(face_count.min(text.len() / 6));
+    let mut fan = FanTriangles::new(path, vertices.len());
+    // One polygon's indices at a time, so the buffer is as long as the longest face line.
+    let mut polygon = Vec::new();
     for face in 0..face_count {
         let (line_number, line) = lines.next().ok_or_else(|| {
             error(
@@ -500,24 +547,20 @@ fn parse_off(path: &Path, text: &str) -> Result<(Vec<Vec3>, Vec<Vec<i64>>), Mesh
                     format!("face {face}: expected a corner count, found `{line}`"),
                 )
             })?;
-        let polygon = words
-            .by_ref()
-            .take(corners)
-            .map(|word| word.parse::<i64>().ok())
-            .collect::<Option<Vec<i64>>>()
-            .filter(|polygon| polygon.len() == corners)
-            .ok_or_else(|| {
-                error(
-                    line_number,
-                    format!("face {face}: expected {corners} vertex indices, found `{line}`"),
-                )
-            })?;
-        polygons.push(polygon);
+        let short = || error(line_number, format!("face {face}: expected {corners} vertex indices, found `{line}`"));
+        polygon.clear();
+        for word in words.by_ref().take(corners) {
+            polygon.push(word.parse::<i64>().map_err(|_| short())?);
+        }
+        if polygon.len() != corners {
+            return Err(short());
+        }
+        fan.push(polygon.iter().copied())?;
     }
-    Ok((vertices, polygons))
+    Ok((vertices, fan))
 }
 
 #[cfg(test)]
-pub(super) fn parse_off_text(text: &str) -> Result<(Vec<Vec3>, Vec<Vec<i64>>), MeshError> {
-    parse_off(Path::new("test.off"), text)
+pub(super) fn parse_off_text(text: &str) -> Result<(Vec<Vec3>, Vec<[u32; 3]>), MeshError> {
+    parse_off(Path::new("test.off"), text).map(|(vertices, fan)| (vertices, fan.triangles))
 }

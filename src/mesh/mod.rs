@@ -23,6 +23,7 @@
 
 mod bvh;
 mod load;
+mod orient;
 mod primitive;
 mod sample;
 mod winding;
@@ -47,13 +48,12 @@ pub use winding::{ClosestPoint, WindingNumber};
 #[non_exhaustive]
 pub enum MeshError {
     /// The file could not be opened or read.
-    #[error("cannot read mesh file {}: {source}", .path.display())]
+    #[error("cannot read mesh file {}: {error}", .path.display())]
     Io {
         /// File that was being read.
         path: PathBuf,
-        /// What the operating system reported.
-        #[source]
-        source: std::io::Error,
+        /// What the operating system reported (shown in the message, so not also a `source()`).
+        error: std::io::Error,
     },
     /// The file is not valid for its format (also: binary garbage, a truncated file).
     #[error("cannot parse {}{}: {detail}", .path.display(), line_suffix(*.line))]

@@ -100,11 +100,21 @@ pub fn sample_lattice(
 /// accelerated as Barill et al. 2018) thresholded at ½ on the lattice of [`sample_lattice`] over the
 /// mesh bounds.
 ///
-/// The winding number, not ray parity, decides, so meshes with small holes still sample; an inside-out
-/// mesh (negative [`TriMesh::signed_volume`]) is sampled as if its triangles were flipped. Fails with
+/// The winding number, not ray parity, decides, so meshes with small holes still sample; triangles
+/// that disagree with the rest of their shell are flipped first ([`TriMesh::orient_shells`]), and an
+/// inside-out mesh (negative [`TriMesh::signed_volume`]) is sampled as if its triangles were flipped. Fails with
 /// [`MeshError::InvalidSpacing`], [`MeshError::LatticeTooLarge`] (more than [`MAX_LATTICE_POINTS`]),
 /// or [`MeshError::ZeroVolume`] when no lattice point is inside.
 pub fn sample_mesh(mesh: &TriMesh, particle_spacing: f32) -> Result<LatticeSample, MeshError> {
+    let repaired;
+    let mesh = if mesh.topology().is_oriented() {
+        mesh
+    } else {
+        let mut copy = mesh.clone();
+        copy.orient_shells();
+        repaired = copy;
+        &repaired
+    };
     let bounds = mesh.bounds();
     let Some(dimensions) = lattice_dimensions(bounds, particle_spacing) else {
         return Err(MeshError::InvalidSpacing {

@@ -205,12 +205,13 @@ fn closest_point_regions() {
 #[test]
 fn off_parser_handles_comments_colours_and_polygons() {
     let text = "# a comment\nCOFF 4 2 0 # counts on the header line\n\n0 0 0 255 0 0\n1 0 0\n1 1 0\n0 1 0\n4 0 1 2 3 1.0 0.5 0.5\n3 0 2 1\n";
-    let (vertices, polygons) = parse_off_text(text).expect("valid OFF");
+    let (vertices, triangles) = parse_off_text(text).expect("valid OFF");
     assert_eq!(vertices.len(), 4);
-    assert_eq!(polygons, vec![vec![0, 1, 2, 3], vec![0, 2, 1]]);
-    let (_, polygons) =
-        parse_off_text("OFF\n3 1 0\n0 0 0\n1 0 0\n0 1 0\n3 0 1 -2\n").expect("parses");
-    assert_eq!(polygons, vec![vec![0, 1, -2]]);
+    assert_eq!(triangles, vec![[0, 1, 2], [0, 2, 3], [0, 2, 1]]);
+    match parse_off_text("OFF\n3 1 0\n0 0 0\n1 0 0\n0 1 0\n3 0 1 -2\n") {
+        Err(MeshError::IndexOutOfRange { face: 0, index: -2, vertex_count: 3, .. }) => {}
+        other => panic!("a negative index gave {other:?}"),
+    }
     for (text, line) in [
         ("OFF\n3 1\n0 0 0\n1 0\n0 1 0\n3 0 1 2\n", 4),
         ("OFF\n3 1\n0 0 0\n1 0 0\n0 1 0\n4 0 1 2\n", 6),

@@ -22,8 +22,8 @@ pub use presets::Preset;
 #[derive(Debug, thiserror::Error)]
 pub enum SceneError {
     /// The scene file could not be read.
-    #[error("{path}: cannot read scene file: {source}")]
-    Io { path: PathBuf, source: std::io::Error },
+    #[error("{path}: cannot read scene file: {error}")]
+    Io { path: PathBuf, error: std::io::Error },
     /// TOML syntax, a wrong type, an unknown key or an unknown method name.
     #[error("{file}: {location}{message}")]
     Syntax { file: String, location: String, message: String },

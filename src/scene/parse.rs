@@ -8,7 +8,7 @@ use super::{Scene, SceneError, SceneSource};
 /// Reads and validates a scene file. Relative paths inside it resolve against its directory.
 pub fn from_toml_file(path: &Path) -> Result<Scene, SceneError> {
     let text = std::fs::read_to_string(path)
-        .map_err(|source| SceneError::Io { path: path.to_path_buf(), source })?;
+        .map_err(|error| SceneError::Io { path: path.to_path_buf(), error })?;
     from_toml_str(&text, SceneSource { file: Some(path.to_path_buf()) })
 }
 

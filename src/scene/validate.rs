@@ -4,6 +4,10 @@ use std::collections::HashSet;
 
 use super::{PrimitiveSpec, Scene, SceneError, TemperatureSpec};
 
+/// Most worker threads a scene may ask for: beyond it the number is a mistake, and starting that many
+/// threads would itself take the machine down before failing.
+const MAX_THREADS: usize = 4096;
+
 /// Collects the location of a problem and builds the error.
 struct Checker<'a> {
     file: &'a str,
@@ -88,6 +92,15 @@ impl Scene {
         }
         if let Some(c) = solver.sound_speed {
             check.positive("[solver]", "sound_speed", c)?;
+        }
+        check.positive("[solver]", "density_tolerance", solver.density_tolerance)?;
+        check.positive("[solver]", "divergence_tolerance", solver.divergence_tolerance)?;
+        if solver.pressure_max_iterations == 0 {
+            return Err(check.fail("[solver]", "pressure_max_iterations", "must be at least 1"));
+        }
+        check.non_negative("[solver]", "rigid_creep_fraction", solver.rigid_creep_fraction)?;
+        if solver.threads > MAX_THREADS {
+            return Err(check.fail("[solver]", "threads", format!("at most {MAX_THREADS} (0 uses every core), got {}", solver.threads)));
         }
 
         let mut names = HashSet::new();
@@ -303,6 +316,20 @@ mod tests {
     #[test]
     fn accepts_a_minimal_scene() {
         assert_eq!(error_of(""), "");
+    }
+
+    #[test]
+    fn rejects_non_finite_and_zero_solver_controls() {
+        for (extra, field) in [
+            ("[solver]\ndensity_tolerance = nan", "density_tolerance"),
+            ("[solver]\ndivergence_tolerance = -inf", "divergence_tolerance"),
+            ("[solver]\npressure_max_iterations = 0", "pressure_max_iterations"),
+            ("[solver]\nrigid_creep_fraction = nan", "rigid_creep_fraction"),
+            ("[solver]\nthreads = 100000", "threads"),
+        ] {
+            let e = error_of(extra);
+            assert!(e.starts_with(&format!("melt.toml: [solver] field `{field}`")), "{extra}: {e}");
+        }
     }
 
     #[test]

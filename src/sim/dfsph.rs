@@ -80,6 +80,15 @@ pub struct DfsphScratch {
     gain: Vec<f32>,
 }
 
+impl DfsphScratch {
+    /// Bytes per particle: α, κ, Σκ and the gain ([`super::memory`]).
+    pub const BYTES_PER_PARTICLE: usize = 4 * size_of::<f32>();
+    /// Bytes per fluid pair: the pair gradient.
+    pub const BYTES_PER_PAIR: usize = size_of::<Vec3>();
+    /// Bytes per fluid–boundary pair: the wall gradient.
+    pub const BYTES_PER_WALL_PAIR: usize = size_of::<Vec3>();
+}
+
 /// Computes the pair gradients and the stiffness factors αᵢ at the start-of-step positions
 /// (Bender & Koschier 2017, eq. 9).
 ///

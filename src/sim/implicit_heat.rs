@@ -54,6 +54,13 @@ pub struct HeatSolverScratch {
     product: Vec<f64>,
 }
 
+impl HeatSolverScratch {
+    /// Bytes per particle: gᵢ, eᵢ, Cᵢ, the diagonal and the five CG vectors ([`super::memory`]).
+    pub const BYTES_PER_PARTICLE: usize = 9 * size_of::<f64>();
+    /// Bytes per fluid pair: the conductance.
+    pub const BYTES_PER_PAIR: usize = size_of::<f64>();
+}
+
 /// The outcome of one solve.
 #[derive(Debug, Clone, Copy, Default, PartialEq)]
 pub struct HeatSolveReport {

@@ -35,6 +35,16 @@ pub struct ViscositySolverScratch {
     boundary_weight: Vec<f32>,
 }
 
+impl ViscositySolverScratch {
+    /// Bytes per particle: the four CG vectors, the block-Jacobi inverse and the shifted right-hand side
+    /// ([`super::memory`]).
+    pub const BYTES_PER_PARTICLE: usize = 5 * size_of::<Vec3>() + size_of::<Mat3>();
+    /// Bytes per fluid pair: the pair weight.
+    pub const BYTES_PER_PAIR: usize = size_of::<f32>();
+    /// Bytes per fluid–boundary pair: the wall weight.
+    pub const BYTES_PER_WALL_PAIR: usize = size_of::<f32>();
+}
+
 /// The outcome of one solve.
 #[derive(Debug, Clone, Copy, Default, PartialEq)]
 pub struct SolveReport {

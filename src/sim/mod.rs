@@ -12,6 +12,7 @@ pub mod implicit_viscosity;
 pub mod integrate;
 pub mod kernel;
 pub mod material;
+pub mod memory;
 pub mod neighbours;
 pub mod particles;
 pub mod pressure;
@@ -34,25 +35,33 @@ pub use stats::{FrameStats, Stage, StageTimes};
 
 use std::path::PathBuf;
 
-/// Bytes per particle of state and scratch, for memory estimates.
-pub const BYTES_PER_PARTICLE: usize = Particles::state_bytes_per_particle(true) + scratch::Scratch::bytes_per_particle();
-
 /// Problems while setting up or running a simulation.
 #[derive(Debug, thiserror::Error)]
 pub enum SimError {
     /// A mesh could not be used.
     #[error(transparent)]
     Mesh(#[from] crate::mesh::MeshError),
-    /// The spacing would need absurdly many particles.
+    /// The spacing would need absurdly much memory ([`memory::MAX_ESTIMATED_BYTES`]).
     #[error(
         "[[object]] {object:?}: [scene] field `particle_spacing` would need about {estimate:.3e} particles \
-         (≈ {gib:.1} GiB), more than the limit of {limit:.0e}: is the spacing in metres?",
-        gib = bytes / 1073741824.0
+         (≈ {gib:.1} GiB estimated), more than the limit of {limit_gib:.0} GiB: is the spacing in metres?",
+        gib = bytes / memory::GIB,
+        limit_gib = limit_bytes / memory::GIB
     )]
-    TooManyParticles { object: String, estimate: f64, limit: f64, bytes: f64 },
+    TooManyParticles { object: String, estimate: f64, bytes: f64, limit_bytes: f64 },
     /// No lattice point fell inside an object.
     #[error("[[object]] {object:?}: no particle fits inside it at [scene] particle_spacing = {particle_spacing} m (too small an object, or a mesh with no inside)")]
     NothingInside { object: String, particle_spacing: f64 },
+    /// An object so far from the origin that single precision cannot place its particles finely enough.
+    #[error(
+        "[[object]] {object:?}: its coordinates reach {coordinate:e} m, where single precision steps by {step:e} m, \
+         more than [solver] density_tolerance × [scene] particle_spacing = {limit:e} m: move it near the origin \
+         (`translate`) and place the result with a transform in the DCC"
+    )]
+    Precision { object: String, coordinate: f32, step: f32, limit: f64 },
+    /// Every particle of an object started inside an earlier object or a collider.
+    #[error("[[object]] {object:?}: every particle starts inside {by} (earlier objects keep the space they share with later ones; nothing starts inside a collider)")]
+    Covered { object: String, by: String },
     /// `temperature = { vertex = true }` on a mesh without per-vertex temperatures.
     #[error("[[object]] {object:?} field `temperature.vertex`: {} has no per-vertex `temperature` values", mesh.display())]
     NoVertexTemperatures { object: String, mesh: PathBuf },
@@ -65,6 +74,10 @@ pub enum SimError {
     /// [`Simulation::hold`] got flags for a different number of particles.
     #[error("hold: {flags} flags for {particles} particles")]
     HoldLength { flags: usize, particles: usize },
+    /// A substep callback asked to stop (an [`crate::interrupt::Interrupt`], a Python exception): the
+    /// frame in progress is unfinished, and the next `advance_frame` finishes it.
+    #[error("stopped during frame {frame} by a substep callback")]
+    Interrupted { frame: u32 },
     /// A method the scene asks for that this build does not provide.
     #[error("[solver] field `{field}`: {message}")]
     Unsupported { field: &'static str, message: String },

@@ -24,6 +24,13 @@ pub struct SpatialGrid {
     shift: u32,
 }
 
+impl SpatialGrid {
+    /// Bytes per bucketed particle: its (cell key, index) entry ([`super::memory`]).
+    pub const BYTES_PER_ENTRY: usize = size_of::<(u64, u32)>();
+    /// Bytes per slot of the cell table, which has 2 to 4 slots per occupied cell.
+    pub const BYTES_PER_SLOT: usize = size_of::<(u64, u32, u32)>();
+}
+
 const EMPTY: u64 = u64::MAX;
 const BIAS: i64 = 1 << 20;
 
@@ -115,6 +122,18 @@ pub struct NeighbourLists {
 }
 
 impl NeighbourLists {
+    /// Bytes per query particle: its row offset ([`super::memory`]).
+    pub const BYTES_PER_ROW: usize = size_of::<u32>();
+    /// Bytes per stored pair: the neighbour index.
+    pub const BYTES_PER_PAIR: usize = size_of::<u32>();
+    /// Bytes per query particle and per pair that [`find_neighbours`] holds while it builds the lists
+    /// (its per-chunk counts and indices, next to the lists being refilled).
+    pub const BUILD_BYTES_PER_ROW: usize = size_of::<u32>();
+    /// See [`NeighbourLists::BUILD_BYTES_PER_ROW`].
+    pub const BUILD_BYTES_PER_PAIR: usize = size_of::<u32>();
+    /// Bytes per row of [`NeighbourLists::rows_mut`]'s temporary row list.
+    pub const ROWS_MUT_BYTES_PER_ROW: usize = size_of::<(usize, &mut [f32])>();
+
     /// The neighbours of particle `i`.
     #[inline]
     pub fn of(&self, i: usize) -> &[u32] {

@@ -75,6 +75,9 @@ pub struct Boundary {
 }
 
 impl Boundary {
+    /// Bytes per boundary particle: position, volume, collider (for memory estimates).
+    pub const BYTES_PER_PARTICLE: usize = size_of::<Vec3>() + size_of::<f32>() + size_of::<u16>();
+
     /// Number of boundary particles.
     pub fn len(&self) -> usize {
         self.position.len()

@@ -103,6 +103,10 @@ pub struct RigidClusters {
 }
 
 impl RigidClusters {
+    /// Bytes per particle: the flag, the cluster and the member index, and the per-step sizes and
+    /// slots of `find` ([`super::memory`]).
+    pub const BYTES_PER_PARTICLE: usize = size_of::<bool>() + 2 * size_of::<u32>() + 2 * size_of::<u32>();
+
     /// Number of rigid clusters.
     pub fn cluster_count(&self) -> usize {
         self.starts.len().saturating_sub(1)

@@ -3,6 +3,9 @@
 use glam::Vec3;
 
 use super::dfsph::DfsphScratch;
+use super::implicit_heat::HeatSolverScratch;
+use super::implicit_viscosity::ViscositySolverScratch;
+use super::memory::Methods;
 use super::rigid::RigidClusters;
 
 /// Everything a step computes and throws away; resized, never reallocated, when the particle
@@ -54,9 +57,62 @@ pub struct Scratch {
 }
 
 impl Scratch {
-    /// Bytes per particle of the scratch arrays (for memory estimates), not counting the
-    /// neighbour lists (≈ 4 bytes per pair, about 40 pairs per particle).
-    pub const fn bytes_per_particle() -> usize {
-        3 * 4 + 12 + 8 + 8 + 2 * 12 + 8 + 16 + 45 * 4
+    /// Bytes per particle of the arrays above that `methods` fill, the solvers' working vectors
+    /// included ([`super::memory`]). `displacement` (only after coincident particles) and
+    /// `fixed_rows` (only with held particles) are left out.
+    pub fn bytes_per_particle(methods: &Methods) -> usize {
+        let (scalar, vector, double) = (size_of::<f32>(), size_of::<Vec3>(), size_of::<f64>());
+        // density, pressure, viscosity; acceleration, explicit_viscous; saved_position, saved_velocity.
+        let mut bytes = 3 * scalar + 2 * vector + 2 * vector;
+        if methods.strain_rate {
+            bytes += scalar + vector;
+        }
+        if methods.temperature {
+            bytes += double;
+        }
+        if methods.heat {
+            bytes += 2 * double;
+        }
+        if methods.implicit_heat {
+            bytes += HeatSolverScratch::BYTES_PER_PARTICLE;
+        }
+        if methods.implicit_viscosity {
+            // viscous_acceleration, predicted_velocity.
+            bytes += 2 * vector + ViscositySolverScratch::BYTES_PER_PARTICLE;
+        }
+        if methods.dfsph {
+            bytes += DfsphScratch::BYTES_PER_PARTICLE;
+        }
+        if methods.rigid {
+            bytes += RigidClusters::BYTES_PER_PARTICLE;
+        }
+        bytes
+    }
+
+    /// Bytes per fluid pair of the solvers' pair arrays that `methods` fill.
+    pub fn bytes_per_pair(methods: &Methods) -> usize {
+        let mut bytes = 0;
+        if methods.dfsph {
+            bytes += DfsphScratch::BYTES_PER_PAIR;
+        }
+        if methods.implicit_viscosity {
+            bytes += ViscositySolverScratch::BYTES_PER_PAIR;
+        }
+        if methods.implicit_heat {
+            bytes += HeatSolverScratch::BYTES_PER_PAIR;
+        }
+        bytes
+    }
+
+    /// Bytes per fluid–boundary pair of the solvers' pair arrays that `methods` fill.
+    pub fn bytes_per_wall_pair(methods: &Methods) -> usize {
+        let mut bytes = 0;
+        if methods.dfsph {
+            bytes += DfsphScratch::BYTES_PER_WALL_PAIR;
+        }
+        if methods.implicit_viscosity {
+            bytes += ViscositySolverScratch::BYTES_PER_WALL_PAIR;
+        }
+        bytes
     }
 }

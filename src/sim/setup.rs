@@ -14,20 +14,26 @@ use super::kernel::Kernel;
 use super::neighbours::{NeighbourLists, SpatialGrid, find_neighbours};
 use super::particles::Boundary;
 
-/// Most particles a scene may ask for before anything is sampled (≈ 20 GB of state and
-/// scratch); beyond it the spacing is almost certainly a unit mistake.
-pub const MAX_PARTICLES: f64 = 6.0e7;
-
 /// The solid an object is sampled from, in its own coordinates.
 enum Solid {
-    Mesh { mesh: TriMesh, winding: Box<WindingNumber> },
+    /// `orientation` is −1 for a mesh whose triangles face inward overall (negative signed volume).
+    Mesh { mesh: TriMesh, winding: Box<WindingNumber>, orientation: f64 },
     Primitive(Primitive),
 }
 
 impl Solid {
+    /// A mesh solid, its shells oriented consistently first ([`TriMesh::orient_shells`]); also returns
+    /// how many triangles that flipped.
+    fn of_mesh(mut mesh: TriMesh) -> (Self, usize) {
+        let reoriented = mesh.orient_shells();
+        let orientation = if mesh.signed_volume() < 0.0 { -1.0 } else { 1.0 };
+        let winding = Box::new(WindingNumber::new(&mesh));
+        (Solid::Mesh { mesh, winding, orientation }, reoriented)
+    }
+
     fn inside(&self, local: Vec3) -> f64 {
         match self {
-            Solid::Mesh { winding, .. } => winding.at(local),
+            Solid::Mesh { winding, orientation, .. } => orientation * winding.at(local),
             Solid::Primitive(p) => {
                 if p.contains(local) {
                     1.0
@@ -36,6 +42,20 @@ impl Solid {
                 }
             }
         }
+    }
+}
+
+/// Where an object is: its solid's inside test in world coordinates, for the objects after it.
+pub struct ObjectRegion {
+    solid: Solid,
+    inverse: Affine3A,
+    bounds: (Vec3, Vec3),
+}
+
+impl ObjectRegion {
+    /// Whether the world point `p` is inside the object (winding number or primitive test).
+    pub fn contains(&self, p: Vec3) -> bool {
+        p.cmpge(self.bounds.0).all() && p.cmple(self.bounds.1).all() && self.solid.inside(self.inverse.transform_point3(p)) > 0.5
     }
 }
 
@@ -51,6 +71,10 @@ pub struct SampledObject {
     pub tested: usize,
     /// Boundary edges of the mesh (0 for closed meshes and primitives).
     pub open_edges: usize,
+    /// Triangles flipped to agree with the rest of their shell ([`TriMesh::orient_shells`]).
+    pub reoriented: usize,
+    /// The object's solid, for the objects after it.
+    pub region: ObjectRegion,
 }
 
 pub(crate) fn primitive_of(spec: &PrimitiveSpec) -> Primitive {
@@ -117,17 +141,10 @@ pub fn sample_object(
     preloaded: Option<TriMesh>,
 ) -> Result<SampledObject, SimError> {
     let spacing = scene.scene.particle_spacing as f32;
-    let solid = match (&object.primitive, &object.mesh, preloaded) {
-        (_, _, Some(mesh)) => {
-            let winding = Box::new(WindingNumber::new(&mesh));
-            Solid::Mesh { mesh, winding }
-        }
-        (Some(p), _, None) => Solid::Primitive(primitive_of(p)),
-        (None, Some(path), None) => {
-            let mesh = mesh::load(&scene.source.resolve(path))?;
-            let winding = Box::new(WindingNumber::new(&mesh));
-            Solid::Mesh { mesh, winding }
-        }
+    let (solid, reoriented) = match (&object.primitive, &object.mesh, preloaded) {
+        (_, _, Some(mesh)) => Solid::of_mesh(mesh),
+        (Some(p), _, None) => (Solid::Primitive(primitive_of(p)), 0),
+        (None, Some(path), None) => Solid::of_mesh(mesh::load(&scene.source.resolve(path))?),
         (None, None, None) => unreachable!("validated: an object has a mesh or a primitive"),
     };
     let bounds_under = |transform: &Affine3A| match &solid {
@@ -139,14 +156,13 @@ pub fn sample_object(
     let estimate = f64::from((world_bounds.1 - world_bounds.0).x) * f64::from((world_bounds.1 - world_bounds.0).y)
         * f64::from((world_bounds.1 - world_bounds.0).z)
         / f64::from(spacing).powi(3);
-    if estimate > MAX_PARTICLES {
-        return Err(SimError::TooManyParticles {
-            object: object.name.clone(),
-            estimate,
-            limit: MAX_PARTICLES,
-            bytes: estimate * super::BYTES_PER_PARTICLE as f64,
-        });
+    let methods = super::memory::Methods::of_scene(scene);
+    let per_particle = super::memory::MemoryEstimate::new(&methods, 1, 0, 0.0, 2.0 * spacing, spacing).heap_bytes();
+    let bytes = estimate * per_particle;
+    if bytes > super::memory::MAX_ESTIMATED_BYTES {
+        return Err(SimError::TooManyParticles { object: object.name.clone(), estimate, bytes, limit_bytes: super::memory::MAX_ESTIMATED_BYTES });
     }
+    check_precision(scene, object, world_bounds)?;
     let inverse = transform.inverse();
     let LatticeSample { positions, ambiguous, tested } =
         mesh::sample_lattice(world_bounds, spacing, |p| solid.inside(inverse.transform_point3(p)));
@@ -162,7 +178,122 @@ pub fn sample_object(
     } else {
         Vec::new()
     };
-    Ok(SampledObject { positions, temperatures, ambiguous, tested, open_edges })
+    let region = ObjectRegion { solid, inverse, bounds: world_bounds };
+    Ok(SampledObject { positions, temperatures, ambiguous, tested, open_edges, reoriented, region })
+}
+
+/// Particles of an object left out because they started where something else already is.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct Covered {
+    /// Inside an earlier object (earlier objects keep the space they share with later ones).
+    pub by_objects: usize,
+    /// Inside a collider's solid: below a ground plane, outside a container box, inside a solid box, or
+    /// inside a closed collider mesh.
+    pub by_colliders: usize,
+}
+
+/// Removes the particles of `sampled` (the object `object`, after `earlier`) that start inside an earlier
+/// object or inside a collider, so that no two particles start on top of each other and none starts
+/// inside a wall (from where the boundary would fling it out). An object left with no particle is an
+/// error naming it and what covers it.
+pub fn remove_covered(
+    sampled: &mut SampledObject,
+    object: &ObjectSpec,
+    earlier: &[(&ObjectSpec, &ObjectRegion)],
+    colliders: &[ColliderRegion],
+) -> Result<Covered, SimError> {
+    let mut covered = Covered::default();
+    let mut first_cover: Option<String> = None;
+    let mut keep = Vec::with_capacity(sampled.positions.len());
+    for &p in &sampled.positions {
+        let by_object = earlier.iter().find(|(_, region)| region.contains(p));
+        let by_collider = colliders.iter().position(|collider| collider.contains(p));
+        match (by_object, by_collider) {
+            (Some((spec, _)), _) => {
+                covered.by_objects += 1;
+                first_cover.get_or_insert_with(|| format!("[[object]] {:?}", spec.name));
+            }
+            (None, Some(index)) => {
+                covered.by_colliders += 1;
+                first_cover.get_or_insert_with(|| format!("[[collider]] #{}", index + 1));
+            }
+            (None, None) => {}
+        }
+        keep.push(by_object.is_none() && by_collider.is_none());
+    }
+    if let Some(by) = first_cover.filter(|_| keep.iter().all(|&k| !k)) {
+        return Err(SimError::Covered { object: object.name.clone(), by });
+    }
+    let mut kept = keep.iter();
+    sampled.positions.retain(|_| *kept.next().unwrap_or(&true));
+    if !sampled.temperatures.is_empty() {
+        let mut kept = keep.iter();
+        sampled.temperatures.retain(|_| *kept.next().unwrap_or(&true));
+    }
+    Ok(covered)
+}
+
+/// A collider's solid, for [`remove_covered`]; a mesh collider also carries its mesh for sampling.
+pub enum ColliderRegion {
+    /// Below `height`.
+    Ground { height: f32 },
+    /// A container: everything outside the box.
+    Container { min: Vec3, max: Vec3 },
+    /// A solid block.
+    Block { min: Vec3, max: Vec3 },
+    /// A mesh; `inside` is its winding number (with the orientation sign) when the mesh is closed.
+    Mesh { mesh: TriMesh, inside: Option<(Box<WindingNumber>, f64)> },
+}
+
+impl ColliderRegion {
+    /// Whether the world point `p` lies inside the collider's solid.
+    pub fn contains(&self, p: Vec3) -> bool {
+        match self {
+            ColliderRegion::Ground { height } => p.z < *height,
+            ColliderRegion::Container { min, max } => !(p.cmpge(*min).all() && p.cmple(*max).all()),
+            ColliderRegion::Block { min, max } => p.cmpgt(*min).all() && p.cmplt(*max).all(),
+            ColliderRegion::Mesh { inside, .. } => inside.as_ref().is_some_and(|(winding, orientation)| orientation * winding.at(p) > 0.5),
+        }
+    }
+}
+
+/// Loads every collider's geometry (mesh colliders once, for [`remove_covered`] and [`sample_colliders`]).
+pub fn collider_regions(scene: &Scene) -> Result<Vec<ColliderRegion>, SimError> {
+    scene
+        .colliders
+        .iter()
+        .map(|collider| {
+            Ok(if let Some(ground) = &collider.ground {
+                ColliderRegion::Ground { height: ground.height as f32 }
+            } else if let Some(walls) = &collider.box_walls {
+                let (min, max) = (vec3(walls.min), vec3(walls.max));
+                if walls.inside { ColliderRegion::Container { min, max } } else { ColliderRegion::Block { min, max } }
+            } else {
+                let path = collider.mesh.as_ref().expect("validated: a collider is a ground, a box or a mesh");
+                let mut mesh = mesh::load(&scene.source.resolve(path))?;
+                let inside = mesh.topology().is_closed().then(|| {
+                    mesh.orient_shells();
+                    let orientation = if mesh.signed_volume() < 0.0 { -1.0 } else { 1.0 };
+                    (Box::new(WindingNumber::new(&mesh)), orientation)
+                });
+                ColliderRegion::Mesh { mesh, inside }
+            })
+        })
+        .collect()
+}
+
+/// Positions are single precision: far from the origin the step between neighbouring f32 values grows
+/// (0.0625 m at 10⁶ m), and rounding every position to it puts noise of about step / spacing into the SPH
+/// density, which the density solve cannot remove below. An object whose farthest coordinate has a step
+/// above `density_tolerance` × spacing is refused, naming it.
+fn check_precision(scene: &Scene, object: &ObjectSpec, bounds: (Vec3, Vec3)) -> Result<(), SimError> {
+    let farthest = bounds.0.abs().max(bounds.1.abs()).max_element();
+    let step = f32::from_bits(farthest.to_bits() + 1) - farthest;
+    let limit = scene.solver.density_tolerance * scene.scene.particle_spacing;
+    if f64::from(step) > limit {
+        return Err(SimError::Precision { object: object.name.clone(), coordinate: farthest, step, limit });
+    }
+    Ok(())
 }
 
 fn initial_temperatures(
@@ -182,7 +313,7 @@ fn initial_temperatures(
             positions.iter().map(|p| from + (to - from) * f64::from(p[k] - lo) / span).collect()
         }
         Some(TemperatureSpec::Vertex(_)) => {
-            let Solid::Mesh { mesh, winding } = solid else {
+            let Solid::Mesh { mesh, winding, .. } = solid else {
                 unreachable!("validated: vertex temperatures need a mesh")
             };
             let Some(values) = mesh.vertex_values.as_ref() else {
@@ -241,6 +372,7 @@ pub enum Containment {
 pub fn sample_colliders(
     scene: &Scene,
     colliders: &[ColliderSpec],
+    regions: &[ColliderRegion],
     reach: (Vec3, Vec3),
     kernel: &Kernel,
 ) -> Result<(Boundary, Vec<Containment>), SimError> {
@@ -263,8 +395,7 @@ pub fn sample_colliders(
             }
             dedup_points(&mut points, 0.25 * spacing);
             containment.push(if walls.inside { Containment::Inside { min: lo, max: hi } } else { Containment::None });
-        } else if let Some(path) = &collider.mesh {
-            let mesh = mesh::load(&scene.source.resolve(path))?;
+        } else if let Some(ColliderRegion::Mesh { mesh, .. }) = regions.get(index) {
             points = mesh.sample_surface(spacing);
             containment.push(Containment::None);
         }

@@ -136,6 +136,10 @@ pub struct SetupReport {
     pub open_edges: Vec<usize>,
     /// Fraction of each object's lattice points whose inside test was undecidable.
     pub ambiguous_fraction: Vec<f64>,
+    /// Triangles of each object's mesh flipped to agree with the rest of their shell.
+    pub reoriented: Vec<usize>,
+    /// Particles of each object left out because they started inside an earlier object or a collider.
+    pub covered: Vec<setup::Covered>,
 }
 
 /// A running simulation of one scene.
@@ -226,9 +230,13 @@ impl Simulation {
         let mut particles = Particles::default();
         let mut report = SetupReport::default();
         let mut initial_speed = 0.0f64;
+        let collider_regions = setup::collider_regions(scene)?;
+        let mut regions: Vec<setup::ObjectRegion> = Vec::with_capacity(scene.objects.len());
         for (index, object) in scene.objects.iter().enumerate() {
             let preloaded = meshes.iter().position(|(i, _)| *i == index).map(|k| meshes.swap_remove(k).1);
-            let sampled = setup::sample_object(scene, object, thermal.ambient, with_temperature, preloaded)?;
+            let mut sampled = setup::sample_object(scene, object, thermal.ambient, with_temperature, preloaded)?;
+            let earlier: Vec<_> = scene.objects.iter().zip(&regions).collect();
+            let covered = setup::remove_covered(&mut sampled, object, &earlier, &collider_regions)?;
             let material = scene.material_index(&object.material).expect("validated: material exists");
             let count = sampled.positions.len();
             let velocity = Vec3::new(object.velocity[0] as f32, object.velocity[1] as f32, object.velocity[2] as f32);
@@ -244,6 +252,9 @@ impl Simulation {
             report.particles_per_object.push(count);
             report.open_edges.push(sampled.open_edges);
             report.ambiguous_fraction.push(sampled.ambiguous as f64 / sampled.tested.max(1) as f64);
+            report.reoriented.push(sampled.reoriented);
+            report.covered.push(covered);
+            regions.push(sampled.region);
         }
 
         let bounds = particles
@@ -251,7 +262,7 @@ impl Simulation {
             .iter()
             .fold((Vec3::splat(f32::INFINITY), Vec3::splat(f32::NEG_INFINITY)), |(lo, hi), p| (lo.min(*p), hi.max(*p)));
         let reach = setup::reach_of(bounds, kernel.support_radius());
-        let (boundary, containment) = setup::sample_colliders(scene, &scene.colliders, reach, &kernel)?;
+        let (boundary, containment) = setup::sample_colliders(scene, &scene.colliders, &collider_regions, reach, &kernel)?;
         let colliders: Vec<ColliderState> = scene
             .colliders
             .iter()
@@ -374,6 +385,16 @@ impl Simulation {
         }
         simulation.frame_stats = simulation.measure_frame(FrameStats { frame: 1, ..FrameStats::default() });
         Ok(simulation)
+    }
+
+    /// The memory a run of this simulation needs at its peak ([`super::memory`]): the arrays of
+    /// `methods` for these particle counts, with the fluid–boundary pairs of the current positions.
+    pub fn memory_estimate(&self, methods: &super::memory::Methods) -> super::memory::MemoryEstimate {
+        let support_radius = self.settings.kernel.support_radius();
+        let mut lists = super::neighbours::NeighbourLists::default();
+        find_neighbours(&self.particles.position, &self.boundary.position, &self.boundary_grid, support_radius, false, &self.settings.periodicity, &mut lists);
+        let wall_pairs = lists.pair_count() as f64;
+        super::memory::MemoryEstimate::new(methods, self.particles.len(), self.boundary.len(), wall_pairs, support_radius, self.settings.particle_spacing)
     }
 
     /// Resolved settings.

@@ -365,7 +365,7 @@ temperature = {{ uniform = {initial} }}
         }
         Ok(())
     };
-    hold(&mut run.sim).map_err(|source| ValidateError::Sim { case: case.name(), source })?;
+    hold(&mut run.sim).map_err(|error| ValidateError::Sim { case: case.name(), error })?;
     let compare = |sim: &Simulation, fourier: f64| {
         let p = sim.particles();
         let free = (0..p.len()).filter(|&i| wall_temperature[p.id[i] as usize].is_none());
@@ -464,7 +464,7 @@ temperature = {{ uniform = {HOT} }}
         }
         Ok(())
     };
-    hold(&mut run.sim).map_err(|source| ValidateError::Sim { case: case.name(), source })?;
+    hold(&mut run.sim).map_err(|error| ValidateError::Sim { case: case.name(), error })?;
     let centre = nearest(&run.sim, Vec3::ZERO);
     let mut error = ErrorNorms::default();
     let mut metrics = Vec::new();
@@ -684,7 +684,7 @@ fn v2_gnf_couette(case: Case, variant: Variant, level: usize, spacing: f64) -> R
             let (mut run, wall, start) = channel(case, variant, Channel { spacing, gap, material: &material, body_force: 0.0, fps: f64::from(frames) / duration, frames })?;
             let plate_speed = (rate * gap) as f32;
             let mut hold = hold_walls(&wall, &start, plate_speed, (6.0 * spacing) as f32);
-            hold(&mut run.sim).map_err(|source| ValidateError::Sim { case: case.name(), source })?;
+            hold(&mut run.sim).map_err(|error| ValidateError::Sim { case: case.name(), error })?;
             // Start at the steady state, v_x = γ̇ y: the run shows whether the discrete system
             // keeps it (a start from rest would take a fixed-point update of the lagged η per
             // step to reach it on the flow curve's yield plateau).
@@ -865,7 +865,7 @@ primitive = {{ box = {{ min = [0.0, {lo}, 0.0], max = [{width}, {hi}, {width}] }
     let wall_speed: Vec<Option<f32>> = p.position.iter().map(|x| if f64::from(x.y) < 0.0 { Some(0.0f32) } else if f64::from(x.y) > gap { Some(f32::NAN) } else { None }).collect();
     let start = p.position.clone();
     let held = p.id.iter().map(|&id| wall_speed[id as usize].is_some()).collect();
-    run.sim.hold(held).map_err(|source| ValidateError::Sim { case: case.name(), source })?;
+    run.sim.hold(held).map_err(|error| ValidateError::Sim { case: case.name(), error })?;
     Ok((run, wall_speed, start))
 }
 
@@ -898,7 +898,7 @@ fn channel_startup(case: Case, variant: Variant, level: usize, spacing: f64, cou
     let (mut run, wall, start) = channel(case, variant, Channel { spacing, gap, material: &material, body_force, fps: 1.0 / interval, frames: 45 })?;
     let top_speed = if couette { plate_speed as f32 } else { 0.0 };
     let mut hold = hold_walls(&wall, &start, top_speed, (6.0 * spacing) as f32);
-    hold(&mut run.sim).map_err(|source| ValidateError::Sim { case: case.name(), source })?;
+    hold(&mut run.sim).map_err(|error| ValidateError::Sim { case: case.name(), error })?;
     let exact = |y: f64, t: f64| {
         if couette { exact::couette_velocity(y, t, gap, viscosity, plate_speed) } else { exact::poiseuille_velocity(y, t, gap, viscosity, force) }
     };
@@ -1020,7 +1020,7 @@ fn v4_bingham(case: Case, variant: Variant, level: usize, spacing: f64) -> Resul
         );
         let (mut run, wall, start) = channel(case, variant, Channel { spacing, gap: 2.0 * half_width, material: &material, body_force: gradient / density, fps: 10.0, frames: 6 })?;
         let mut hold = hold_walls(&wall, &start, 0.0, (6.0 * spacing) as f32);
-        hold(&mut run.sim).map_err(|source| ValidateError::Sim { case: case.name(), source })?;
+        hold(&mut run.sim).map_err(|error| ValidateError::Sim { case: case.name(), error })?;
         while !run.sim.finished() {
             run.frame_with(&mut hold)?;
         }

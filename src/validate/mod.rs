@@ -54,11 +54,11 @@ pub fn is_exactness_check(name: &str) -> bool {
 #[derive(Debug, thiserror::Error)]
 pub enum ValidateError {
     /// A case's scene did not parse (a bug in the case).
-    #[error("validate case {case}: {source}")]
-    Scene { case: &'static str, source: SceneError },
+    #[error("validate case {case}: {error}")]
+    Scene { case: &'static str, error: SceneError },
     /// A case's simulation could not be set up or became unstable.
-    #[error("validate case {case}: {source}")]
-    Sim { case: &'static str, source: SimError },
+    #[error("validate case {case}: {error}")]
+    Sim { case: &'static str, error: SimError },
     /// A report file could not be written.
     #[error("{}: cannot write the validation report: {message}", path.display())]
     Write { path: PathBuf, message: String },
@@ -351,7 +351,7 @@ pub fn observed_order(results: &[CaseResult], result: &CaseResult) -> Option<f64
 
 /// Parses a case's scene text.
 pub(crate) fn parse_scene(case: &'static str, text: &str) -> Result<Scene, ValidateError> {
-    crate::scene::from_toml_str(text, SceneSource::default()).map_err(|source| ValidateError::Scene { case, source })
+    crate::scene::from_toml_str(text, SceneSource::default()).map_err(|error| ValidateError::Scene { case, error })
 }
 
 /// A simulation being driven by a case, with the cost it has run up.
@@ -367,7 +367,7 @@ impl Runner {
     /// Sets up `scene` with `variant` applied.
     pub fn new(case: &'static str, mut scene: Scene, variant: Variant) -> Result<Self, ValidateError> {
         variant.apply(&mut scene);
-        let sim = Simulation::new(&scene).map_err(|source| ValidateError::Sim { case, source })?;
+        let sim = Simulation::new(&scene).map_err(|error| ValidateError::Sim { case, error })?;
         Ok(Self { case, sim, substeps: 0, cg_iterations: 0, wall_seconds: 0.0 })
     }
 
@@ -382,7 +382,7 @@ impl Runner {
         after_step: &mut (dyn FnMut(&mut Simulation) -> Result<(), SimError> + Send),
     ) -> Result<(), ValidateError> {
         let started = Instant::now();
-        let stats = self.sim.advance_frame_with(after_step).map_err(|source| ValidateError::Sim { case: self.case, source })?;
+        let stats = self.sim.advance_frame_with(after_step).map_err(|error| ValidateError::Sim { case: self.case, error })?;
         self.substeps += u64::from(stats.substeps);
         self.cg_iterations += u64::from(stats.cg_iterations) + u64::from(stats.heat_iterations);
         self.wall_seconds += started.elapsed().as_secs_f64();
@@ -392,7 +392,7 @@ impl Runner {
     /// One step of at most `remaining` seconds (outside a frame: for cases that count steps).
     pub fn step(&mut self, remaining: f64) -> Result<(), ValidateError> {
         let started = Instant::now();
-        self.sim.step(remaining).map_err(|source| ValidateError::Sim { case: self.case, source })?;
+        self.sim.step(remaining).map_err(|error| ValidateError::Sim { case: self.case, error })?;
         self.substeps += 1;
         self.wall_seconds += started.elapsed().as_secs_f64();
         Ok(())

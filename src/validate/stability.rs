@@ -103,8 +103,8 @@ primitive = {{ box = {{ min = [0.0, 0.0, 0.0], max = [{side}, {side}, {side}] }}
 temperature = {{ uniform = 20.0 }}
 "#
         );
-        let scene = crate::scene::from_toml_str(&text, SceneSource::default()).map_err(|source| ValidateError::Scene { case: "stability", source })?;
-        let sim = Simulation::new(&scene).map_err(|source| ValidateError::Sim { case: "stability", source })?;
+        let scene = crate::scene::from_toml_str(&text, SceneSource::default()).map_err(|error| ValidateError::Scene { case: "stability", error })?;
+        let sim = Simulation::new(&scene).map_err(|error| ValidateError::Sim { case: "stability", error })?;
         let kernel = sim.settings().kernel;
         let positions = sim.particles().position.clone();
         let mut grid = SpatialGrid::default();

@@ -32,3 +32,10 @@ pub fn centre_of_mass(sim: &Simulation) -> glam::DVec3 {
     let mass: f64 = p.mass.iter().map(|&m| f64::from(m)).sum();
     (0..p.len()).map(|i| f64::from(p.mass[i]) * p.position[i].as_dvec3()).sum::<glam::DVec3>() / mass
 }
+
+/// Six standard deviations of the lattice volume error of a surface of `area` sampled at `spacing`, with
+/// `symmetry` mirror images per cut cell: the model in the docs of `tests/mesh.rs`.
+pub fn lattice_tolerance(area: f64, spacing: f64, symmetry: f64) -> f64 {
+    let cut_cells = 3f64.sqrt() * area / (spacing * spacing);
+    6.0 * spacing.powi(3) / 12f64.sqrt() * (symmetry * cut_cells).sqrt()
+}
