@@ -432,6 +432,31 @@ fn obj_loads_polygons_and_groups() {
 }
 
 #[test]
+fn obj_corner_forms_relative_indices_and_continuations() {
+    let name = Path::new("forms.obj");
+    // The unit cube again: texture and normal indices skipped, relative indices, a continued line,
+    // comments, and statements the loader ignores.
+    let text = "mtllib cube.mtl # no file needed\nv 0 0 0\nv 1 0 0\nv 0 1 0\nv 1 1 0\nv 0 0 1\nv 1 0 1\nv 0 1 1\nv 1 1 1 1.0\n\
+                vt 0 0\nvn 0 0 1\ng sides\nusemtl wax\ns 1\nf 1/1 3/1 4/1 2/1\nf 5//1 6//1 8//1 7//1\nf 1/1/1 2/1/1 \\\n 6/1/1 5/1/1\n\
+                f -6 -2 -1 -5\nf -8 -4 -2 -6\nf -7 -5 -1 -3\nl 1 2\np 3\n";
+    let cube = mesh::load_bytes(name, text.as_bytes()).unwrap_or_else(|e| panic!("{e}"));
+    assert_eq!((cube.vertices.len(), cube.triangles.len()), (8, 12));
+    assert!((cube.signed_volume() - 1.0).abs() < 1e-12);
+    assert!(cube.topology().is_closed() && cube.topology().is_oriented());
+    for (text, expected) in [
+        ("v 0 0 0\nv 1 0 0\nv 0 1 0\nf 1 2 0\n", "(line 4): OBJ: face corner `0`: vertex indices start at 1"),
+        ("v 0 0 0\nv 1 0 0\nv 0 1 0\nf 1 2 x/1\n", "(line 4): OBJ: face corner `x/1`: the vertex index is not an integer"),
+        ("v 0 0 0\nv 1 0 zero\n", "(line 2): OBJ: vertex 2: expected x y z, found `v 1 0 zero`"),
+        ("v 0 0 0\nv 1 0 0\nv 0 1 0\nf 1 2 3\nf 1 2 -4/-13\n", "face 1 refers to vertex -1, but there are only 3 vertices"),
+        ("v 0 0 0\nv 1 0 0\nv 0 1 0\nf 1 2 4\n", "face 0 refers to vertex 3, but there are only 3 vertices"),
+    ] {
+        let error = mesh::load_bytes(name, text.as_bytes()).expect_err(text).to_string();
+        assert!(error.starts_with("cannot parse forms.obj") || error.starts_with("forms.obj"), "{error}");
+        assert!(error.contains(expected), "{text:?}: {error}");
+    }
+}
+
+#[test]
 fn bad_files_give_the_right_error() {
     let dir = scratch("errors");
     let write = |name: &str, bytes: &[u8]| {

@@ -1,4 +1,5 @@
-//! Mesh file import: OBJ (tobj), PLY (ply-rs-bw), STL (stl_io) and OFF (own parser).
+//! Mesh file import: OBJ and OFF (own parsers), PLY (ply-rs-bw, behind a guard on its header's counts) and
+//! STL (stl_io, behind a guard on the binary triangle count).
 //!
 //! The whole file is read into memory first, so an empty file, binary garbage or a truncated file
 //! becomes a [`MeshError`] naming the file, never a panic. Polygons are fan-triangulated.
@@ -13,7 +14,7 @@ use super::{MeshError, TriMesh};
 
 /// Reads a triangle mesh from `path`, choosing the format by extension (case-insensitive):
 ///
-/// * `.obj`: Wavefront OBJ via tobj; all objects and groups merged, polygons fan-triangulated,
+/// * `.obj`: Wavefront OBJ ([`load_obj`]); all objects and groups merged, polygons fan-triangulated,
 ///   points and lines ignored, materials not read.
 /// * `.ply`: ascii or binary PLY via ply-rs-bw; `vertex` (x, y, z) and `face` (`vertex_indices` or
 ///   `vertex_index`) elements; a per-vertex scalar named `temperature` goes to
@@ -120,62 +121,65 @@ impl<'a> FanTriangles<'a> {
     }
 }
 
-fn load_obj(path: &Path, bytes: &[u8]) -> Result<TriMesh, MeshError> {
-    // Position indices stay as in the file (no single index), so shared corners stay shared.
-    let options = tobj::LoadOptions {
-        triangulate: true,
-        ignore_points: true,
-        ignore_lines: true,
-        ..Default::default()
-    };
-    // Materials do not matter for sampling; a missing .mtl must not fail the load.
-    let (models, _materials) = tobj::load_obj_buf(&mut &bytes[..], &options, |_| {
-        Err(tobj::LoadError::OpenFileFailed)
+/// Text of a text format, or an error naming the first byte that is not UTF-8.
+fn text_of<'a>(path: &Path, format: &str, bytes: &'a [u8]) -> Result<&'a str, MeshError> {
+    std::str::from_utf8(bytes).map_err(|error| {
+        parse_error(path, None, format!("{format}: not a text file (invalid UTF-8 at byte {})", error.valid_up_to()))
     })
-    .map_err(|error| parse_error(path, None, format!("OBJ: {error}")))?;
-    let mut vertices = Vec::new();
-    let mut triangles = Vec::new();
-    for model in &models {
-        let offset = vertices.len() as u32;
-        let positions = &model.mesh.positions;
-        vertices.extend(
-            positions
-                .chunks_exact(3)
-                .map(|p| Vec3::new(p[0], p[1], p[2])),
-        );
-        triangles.extend(
-            model
-                .mesh
-                .indices
-                .chunks_exact(3)
-                .map(|t| [t[0] + offset, t[1] + offset, t[2] + offset]),
-        );
-    }
-    if models.len() > 1 {
-        weld_exact(&mut vertices, &mut triangles);
-    }
-    TriMesh::from_arrays(vertices, triangles, Some(path.to_path_buf()))
 }
 
-/// Merges bit-identical positions: tobj gives each OBJ object its own copy of shared vertices.
-fn weld_exact(vertices: &mut Vec<Vec3>, triangles: &mut [[u32; 3]]) {
-    let mut first_use = std::collections::HashMap::with_capacity(vertices.len());
-    let mut remap = Vec::with_capacity(vertices.len());
-    let mut welded = Vec::with_capacity(vertices.len());
-    for vertex in vertices.iter() {
-        let key = vertex.to_array().map(f32::to_bits);
-        let index = *first_use.entry(key).or_insert_with(|| {
-            welded.push(*vertex);
-            welded.len() as u32 - 1
-        });
-        remap.push(index);
-    }
-    for triangle in triangles.iter_mut() {
-        for index in triangle.iter_mut() {
-            *index = remap[*index as usize];
+/// Wavefront OBJ, the subset that carries a solid: `v x y z [w …]` positions and `f` polygons whose
+/// corners are `v`, `v/vt`, `v//vn` or `v/vt/vn` (1-based, or negative: relative to the positions read
+/// so far); texture coordinates, normals, groups, objects, materials, smoothing groups, points, lines and
+/// unknown statements are skipped, and a `\` at the end of a line continues it. One vertex numbering
+/// for the whole file, so shared corners stay shared across groups and objects.
+///
+/// Our own parser rather than tobj's: tobj multiplies texture and normal indices unchecked (`vt * 2`,
+/// `vn * 3`), so an index like `-13` with no such entry overflows (a panic with overflow checks, a wrong
+/// index without), and it copies vertices per object.
+fn load_obj(path: &Path, bytes: &[u8]) -> Result<TriMesh, MeshError> {
+    let text = text_of(path, "OBJ", bytes)?;
+    let error = |line: usize, detail: String| parse_error(path, Some(line), format!("OBJ: {detail}"));
+    let vertex_count = obj_statements(text).filter(|(_, statement)| statement.split_whitespace().next() == Some("v")).count();
+
+    let mut vertices = Vec::with_capacity(vertex_count);
+    let mut fan = FanTriangles::new(path, vertex_count);
+    let mut polygon = Vec::new();
+    for (line, statement) in obj_statements(text) {
+        let line = &line;
+        let mut words = statement.split_whitespace();
+        match words.next() {
+            Some("v") => {
+                let mut coordinates = [0.0f32; 3];
+                for coordinate in &mut coordinates {
+                    *coordinate = words
+                        .next()
+                        .and_then(|word| word.parse::<f32>().ok())
+                        .ok_or_else(|| error(*line, format!("vertex {}: expected x y z, found `{}`", vertices.len() + 1, statement.trim())))?;
+                }
+                vertices.push(Vec3::from_array(coordinates));
+            }
+            Some("f") => {
+                polygon.clear();
+                for corner in words {
+                    let position = corner.split('/').next().unwrap_or("");
+                    let index: i64 = position
+                        .parse()
+                        .map_err(|_| error(*line, format!("face corner `{corner}`: the vertex index is not an integer")))?;
+                    // 1-based, or relative to the vertices read so far; 0 is no vertex.
+                    let resolved = match index {
+                        0 => return Err(error(*line, format!("face corner `{corner}`: vertex indices start at 1"))),
+                        positive if positive > 0 => positive - 1,
+                        negative => vertices.len() as i64 + negative,
+                    };
+                    polygon.push(resolved);
+                }
+                fan.push(polygon.iter().copied())?;
+            }
+            _ => {}
         }
     }
-    *vertices = welded;
+    fan.into_mesh(vertices)
 }
 
 /// PLY `vertex` element: position and the optional temperature.
@@ -334,6 +338,30 @@ fn load_ply(path: &Path, bytes: &[u8]) -> Result<TriMesh, MeshError> {
     Ok(mesh)
 }
 
+/// The statements of OBJ text with their (first) line numbers: comments cut, lines ending in `\\` joined
+/// with the next. Borrowed from the text except where lines were joined.
+fn obj_statements(text: &str) -> impl Iterator<Item = (usize, std::borrow::Cow<'_, str>)> {
+    fn uncommented(line: &str) -> &str {
+        line.split('#').next().unwrap_or("")
+    }
+    let mut lines = text.lines().enumerate();
+    std::iter::from_fn(move || {
+        let (index, first) = lines.next()?;
+        let mut statement = std::borrow::Cow::Borrowed(uncommented(first));
+        while let Some(body) = statement.trim_end().strip_suffix('\\') {
+            let mut joined = body.to_owned();
+            joined.push(' ');
+            let Some((_, next)) = lines.next() else {
+                statement = joined.into();
+                break;
+            };
+            joined.push_str(uncommented(next));
+            statement = joined.into();
+        }
+        Some((index + 1, statement))
+    })
+}
+
 /// Refuses a PLY header whose element counts need more bytes than follow it, before ply-rs-bw reads (and
 /// reserves for) them: each element takes at least one byte, in binary the sum of its scalars and list
 /// counts, in ascii a digit and a separator per property. So the work and the memory of the payload are
@@ -438,16 +466,7 @@ fn load_stl(path: &Path, bytes: &[u8]) -> Result<TriMesh, MeshError> {
 }
 
 fn load_off(path: &Path, bytes: &[u8]) -> Result<TriMesh, MeshError> {
-    let text = std::str::from_utf8(bytes).map_err(|error| {
-        parse_error(
-            path,
-            None,
-            format!(
-                "OFF: not a text file (invalid UTF-8 at byte {})",
-                error.valid_up_to()
-            ),
-        )
-    })?;
+    let text = text_of(path, "OFF", bytes)?;
     let (vertices, fan) = parse_off(path, text)?;
     fan.into_mesh(vertices)
 }

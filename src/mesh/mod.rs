@@ -18,7 +18,7 @@
 //!   inside function accepts; [`sample_mesh`] and [`sample_primitive`] are the two callers the scene
 //!   needs. [`TriMesh::sample_surface`] places boundary particles on collider meshes (Akinci et al. 2012).
 //!
-//! The module is self-contained (std, glam, rayon, thiserror and the three format crates) and reports
+//! The module is self-contained (std, glam, rayon, thiserror and the two format crates) and reports
 //! every failure as a [`MeshError`] that names the file it came from.
 
 mod bvh;
