@@ -10,8 +10,7 @@
 //! 1000 frames and thousands of steps the test allows 1e-6 of the total heat exchanged (in plus out),
 //! a thousand times the short-run bound for a run over a hundred times as long.
 
-use std::io::{BufRead, BufReader};
-use std::process::{Command, Stdio};
+use std::process::Command;
 
 const FRAMES: usize = 1000;
 
@@ -59,25 +58,16 @@ fn a_thousand_frames_of_melting_keep_memory_flat_and_the_energy_balanced() {
     std::fs::write(&scene, SCENE).expect("write scene");
     let out = dir.join("out");
     let started = std::time::Instant::now();
-    let mut child = Command::new(env!("CARGO_BIN_EXE_viscomelt"))
-        .arg("run")
-        .arg(&scene)
-        .arg("--out")
-        .arg(&out)
-        .arg("--json")
-        .stdout(Stdio::piped())
-        .spawn()
-        .expect("start the CLI");
-    let pid = child.id();
-    let stdout = BufReader::new(child.stdout.take().expect("piped stdout"));
     let mut frames = Vec::new();
     let mut summary = None;
     let mut samples = Vec::new();
-    for line in stdout.lines() {
-        let record: serde_json::Value = serde_json::from_str(&line.expect("a line")).expect("JSON lines");
+    let mut command = Command::new(env!("CARGO_BIN_EXE_viscomelt"));
+    command.arg("run").arg(&scene).arg("--out").arg(&out).arg("--json");
+    let mut on_line = |pid: u32, line: &str| {
+        let record: serde_json::Value = serde_json::from_str(line).expect("JSON lines");
         if let Some(s) = record.get("summary") {
             summary = Some(s.clone());
-            continue;
+            return;
         }
         let frame = record["frame"].as_u64().expect("frame number") as usize;
         if [10, 100, 500, FRAMES - 1].contains(&frame)
@@ -86,13 +76,9 @@ fn a_thousand_frames_of_melting_keep_memory_flat_and_the_energy_balanced() {
             samples.push((frame, rss));
         }
         frames.push(record);
-    }
-    // SAFETY: a zeroed rusage is a valid out-parameter; the child is ours and not reaped yet.
-    let mut usage: libc::rusage = unsafe { std::mem::zeroed() };
-    let mut status = 0;
-    assert_eq!(unsafe { libc::wait4(pid as libc::pid_t, &mut status, 0, &mut usage) }, pid as libc::pid_t);
-    assert!(libc::WIFEXITED(status) && libc::WEXITSTATUS(status) == 0, "the CLI failed: {status}");
-    let final_peak = usage.ru_maxrss as f64 * 1024.0;
+    };
+    let (code, final_peak) = viscomelt::bench::memory::run_measured_with_output(&mut command, &mut on_line).unwrap_or_else(|e| panic!("{e}"));
+    assert_eq!(code, 0, "the CLI failed");
     let wall = started.elapsed().as_secs_f64();
 
     assert_eq!(frames.len(), FRAMES, "one statistics line per frame");

@@ -54,11 +54,31 @@ pub fn block_scene(side: usize, frames: u32) -> String {
 
 /// Runs `command` to its end and returns its exit code and peak resident memory, bytes (`wait4`'s
 /// `ru_maxrss`, Linux's kilobytes).
-#[cfg(unix)]
 pub fn run_measured(command: &mut Command) -> Result<(i32, f64), BenchError> {
+    run_measured_with_output(command, &mut |_, _| {})
+}
+
+/// [`run_measured`] with the child's stdout piped to `on_line(pid, line)`, line by line, while it runs (to
+/// look at the child between lines, e.g. in `/proc/<pid>`).
+#[cfg(unix)]
+pub fn run_measured_with_output(command: &mut Command, on_line: &mut dyn FnMut(u32, &str)) -> Result<(i32, f64), BenchError> {
+    use std::io::BufRead;
     let shown = format!("{command:?}");
-    let child = command.spawn().map_err(|error| BenchError::Child { command: shown.clone(), error })?;
-    let pid = child.id() as libc::pid_t;
+    let mut child = command.stdout(std::process::Stdio::piped()).spawn().map_err(|error| BenchError::Child { command: shown.clone(), error })?;
+    let pid = child.id();
+    let mut read_error = None;
+    if let Some(stdout) = child.stdout.take() {
+        for line in std::io::BufReader::new(stdout).lines() {
+            match line {
+                Ok(line) => on_line(pid, &line),
+                Err(error) => {
+                    read_error = Some(error);
+                    break;
+                }
+            }
+        }
+    }
+    let pid = pid as libc::pid_t;
     let mut status = 0;
     // SAFETY: a zeroed rusage is a valid out-parameter; `pid` is the child just spawned and not yet reaped.
     let mut usage: libc::rusage = unsafe { std::mem::zeroed() };
@@ -66,13 +86,16 @@ pub fn run_measured(command: &mut Command) -> Result<(i32, f64), BenchError> {
     if reaped != pid {
         return Err(BenchError::Child { command: shown, error: std::io::Error::last_os_error() });
     }
+    if let Some(error) = read_error {
+        return Err(BenchError::Child { command: shown, error });
+    }
     let code = if libc::WIFEXITED(status) { libc::WEXITSTATUS(status) } else { 128 + libc::WTERMSIG(status) };
     Ok((code, usage.ru_maxrss as f64 * 1024.0))
 }
 
 /// Where the peak resident memory of a child cannot be read this way.
 #[cfg(not(unix))]
-pub fn run_measured(command: &mut Command) -> Result<(i32, f64), BenchError> {
+pub fn run_measured_with_output(command: &mut Command, _on_line: &mut dyn FnMut(u32, &str)) -> Result<(i32, f64), BenchError> {
     Err(BenchError::Output { command: format!("{command:?}"), message: "peak resident memory of a child is read with wait4 (Unix only)".to_owned() })
 }
 

@@ -124,6 +124,17 @@ def tmpfs(path: Path, size: str) -> Iterator[Path]:
         subprocess.run(["umount", "-l", str(path)], capture_output=True)
 
 
+def test_a_missing_file_is_named_once_with_its_reason(viscomelt_bin, tmp_path):
+    """The operating system's reason appears once, not repeated by the error chain."""
+    scene = tmp_path / "scene.toml"
+    scene.write_text((DATA / "usd_block.toml").read_text().replace('primitive = { box = { min = [0.0, 0.0, 0.0], max = [0.08, 0.08, 0.08] } }', 'mesh = "missing.obj"'))
+    for path, what in [(scene, f"cannot read mesh file {tmp_path / 'missing.obj'}"), (tmp_path / "absent.toml", "cannot read scene file")]:
+        proc = subprocess.run([str(viscomelt_bin), "check", str(path)], capture_output=True, text=True, timeout=60)
+        assert proc.returncode == 2, proc.stderr
+        assert what in proc.stderr, proc.stderr
+        assert proc.stderr.count("No such file or directory (os error 2)") == 1, proc.stderr
+
+
 def test_a_full_disk_mid_frame_is_a_clear_error_and_leaves_every_finished_frame(viscomelt_bin, tmp_path):
     scene = block_scene(tmp_path, 'stats = "stats.jsonl"')
     with tmpfs(tmp_path / "small", "256k") as disk:
