@@ -9,8 +9,9 @@ from . import main
 
 
 def console_main() -> None:
-    # The Rust CLI does not poll Python's signal flag; as a command, Ctrl-C ends it the way it
-    # ends the native binary (the cache it leaves is readable up to the last finished frame).
+    # As a command, Ctrl-C ends a run the way it ends the native binary: the Rust CLI catches SIGINT
+    # and SIGTERM itself (stops at the next substep, prints the summary, exits 130 / 143) and, with
+    # Python's handler out of the way, lets a second Ctrl-C end the process at once.
     signal.signal(signal.SIGINT, signal.SIG_DFL)
     sys.exit(main())
 
