@@ -4,11 +4,13 @@
 //! within its bound, and the cache has one clip per frame.
 //!
 //! The energy bound: the residual (thermal energy gained − heat taken in) is what the heat steps fail to
-//! conserve. The conduction and exchange terms are exactly antisymmetric per pair, so it is round-off of
-//! f64 sums over the particles, accumulated over the steps, plus what a conjugate-gradient solve leaves
-//! unconverged; tests/heat.rs holds it under 1e-9 of the heat exchanged for a few hundred steps. Over
-//! 1000 frames and thousands of steps the test allows 1e-6 of the total heat exchanged (in plus out),
-//! a thousand times the short-run bound for a run over a hundred times as long.
+//! conserve. The pair terms of conduction cancel exactly and each step's heat enters the particles'
+//! enthalpy, latent heat included (`Material::temperature_after`), so what is left is the round-off of
+//! f64 sums: of order ε · E per step for a thermal energy E ≈ 10⁵ J, at most 9,000 steps × 2.2e-16 ×
+//! 10⁵ J ≈ 2e-7 J even if every step's rounding added up, while the heat taken in is of order 10⁴ J. The
+//! test allows 1e-9 of the largest heat taken in, the bound of tests/heat.rs. (Before the enthalpy
+//! update the lagged apparent heat capacity let particles step over part of the latent heat: a residual
+//! of 3 % of the heat taken in on this scene.)
 
 use std::process::Command;
 
@@ -33,7 +35,7 @@ temperature = 90.0
 [thermal]
 ambient = 20.0
 surface_transfer = 10.0
-time_scale = 20.0
+time_scale = 1000.0
 [output]
 attributes = ["velocity", "temperature", "phase"]
 "#;
@@ -114,5 +116,5 @@ fn a_thousand_frames_of_melting_keep_memory_flat_and_the_energy_balanced() {
     assert_eq!(clips, FRAMES, "one clip per frame");
     assert!((final_peak / peak_at_10 - 1.0).abs() <= 0.05, "peak {final_peak} vs {peak_at_10} at frame 10");
     assert!(melted > 0.2, "the block melts: {melted}");
-    assert!(worst <= 1e-6 * exchanged, "energy residual {worst:e} J, heat exchanged {exchanged:e} J");
+    assert!(worst <= 1e-9 * exchanged, "energy residual {worst:e} J, heat taken in {exchanged:e} J");
 }

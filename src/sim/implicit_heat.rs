@@ -16,9 +16,13 @@
 //! wall and air temperatures, so the maximum principle holds at any τ, to the CG tolerance.
 //!
 //! Heat is conserved to round-off, not just to the tolerance: the converged T* is turned into
-//! the update ΔTᵢ = τ qᵢ(T*) / Cᵢ, the flux form, whose pair terms cancel exactly, so
-//! Σ Cᵢ ΔTᵢ = τ Σ (eᵢ − gᵢ T*ᵢ), the heat that crossed the boundary. It differs from the CG
-//! solution by the residual over Cᵢ.
+//! the heat τ qᵢ(T*) that enters each particle, the flux form, whose pair terms cancel exactly, so
+//! the heats sum to τ Σ (eᵢ − gᵢ T*ᵢ), the heat that crossed the boundary. Each is added to the
+//! particle's enthalpy ([`super::material::Material::temperature_after`]): within one phase that
+//! is ΔTᵢ = τ qᵢ(T*) / Cᵢ, which differs from the CG solution by the residual over Cᵢ; a particle
+//! that crosses the solidus or liquidus pays the latent heat of what it crosses, which the lagged
+//! Cᵢ alone would not (a large τ could carry a particle over the whole melting range for the heat
+//! of a few kelvin).
 
 use rayon::prelude::*;
 
@@ -228,9 +232,12 @@ pub fn solve(
     let t_star = std::mem::take(product);
     let mut flow = std::mem::take(residual);
     heat_flow(fluid, scratch, &t_star, &mut flow);
-    let (external_conductance, external_source, capacity) = (&scratch.external_conductance, &scratch.external_source, &scratch.capacity);
+    let (external_conductance, external_source) = (&scratch.external_conductance, &scratch.external_source);
     temperature.par_iter_mut().zip(external_power.par_iter_mut()).enumerate().for_each(|(i, (t, power))| {
-        *t += thermal_dt * flow[i] / capacity[i];
+        // In enthalpy: τ qᵢ(T*) J enter particle i (its latent heat included when it crosses the
+        // solidus or liquidus); within one phase this is T + τ qᵢ(T*) / Cᵢ.
+        let material = &terms.materials[terms.material[i] as usize];
+        *t = material.temperature_after(*t, thermal_dt * flow[i] / f64::from(fluid.mass[i]));
         *power = external_source[i] - external_conductance[i] * t_star[i];
     });
     scratch.product = t_star;

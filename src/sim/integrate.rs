@@ -3,6 +3,8 @@
 use glam::Vec3;
 use rayon::prelude::*;
 
+use super::material::Material;
+
 /// v ← v + dt a (the explicit forces, before the implicit solves correct v).
 ///
 /// Reads `acceleration`; writes `velocity`.
@@ -22,11 +24,16 @@ pub fn drift(dt: f32, velocity: &[Vec3], rigid: &[bool], position: &mut [Vec3]) 
     });
 }
 
-/// T ← T + dt_thermal · dT/dt.
+/// T ← T + dt_thermal · dT/dt, in enthalpy: the heat dt_thermal · dT/dt · c(T) per kilogram enters
+/// each particle through [`Material::temperature_after`], so a step across the solidus or liquidus
+/// pays the latent heat exactly.
 ///
-/// Reads `rate`; writes `temperature`.
-pub fn advance_temperature(dt_thermal: f64, rate: &[f64], temperature: &mut [f64]) {
-    temperature.par_iter_mut().zip(rate.par_iter()).for_each(|(t, r)| *t += dt_thermal * r);
+/// Reads `rate`, the particles' `material` indices into `materials`; writes `temperature`.
+pub fn advance_temperature(dt_thermal: f64, rate: &[f64], materials: &[Material], material: &[u16], temperature: &mut [f64]) {
+    temperature.par_iter_mut().zip(rate.par_iter()).zip(material.par_iter()).for_each(|((t, r), &m)| {
+        let material = &materials[m as usize];
+        *t = material.temperature_after(*t, dt_thermal * r * material.apparent_specific_heat(*t));
+    });
 }
 
 /// Whether a step's result is acceptable: every value finite, and no particle moved further than

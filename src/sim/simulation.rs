@@ -1016,7 +1016,7 @@ impl Simulation {
                     });
                     counters.heat_iterations += report.iterations;
                 } else {
-                    integrate::advance_temperature(dt * heat_settings.time_scale, heat_rate, &mut particles.temperature);
+                    integrate::advance_temperature(dt * heat_settings.time_scale, heat_rate, materials, &particles.material, &mut particles.temperature);
                 }
             }
             let support_radius = settings.kernel.support_radius();
