@@ -26,6 +26,7 @@ pub mod export;
 pub mod cache;
 pub mod preview;
 pub mod run;
+pub mod interrupt;
 pub mod validate;
 pub mod bench;
 pub mod cli;

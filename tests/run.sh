@@ -25,6 +25,9 @@ sed 's/^usd = .*/usd = "melt.usd"/; s/^mesh = .*//' tests/data/vdb_melt.toml > t
 target/release/viscomelt run target/artifacts/vdb_melt.toml --out target/artifacts/melt --quiet
 target/release/viscomelt preview target/artifacts/melt/melt.usd --frames 1,3,6,8 --out target/artifacts/preview.png
 
+# A fixed-time run of the fuzz targets (about a minute of fuzzing, plus their nightly build).
+bash tests/fuzz.sh
+
 # The Python package: one self-contained wheel (maturin through pip, reusing target/, then auditwheel
 # repair: tools/build-wheel.sh), installed into .venv. Its build and repair times and sizes are printed:
 # the CI budget counts them.

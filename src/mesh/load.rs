@@ -1,4 +1,5 @@
-//! Mesh file import: OBJ (tobj), PLY (ply-rs-bw), STL (stl_io) and OFF (own parser).
+//! Mesh file import: OBJ and OFF (own parsers), PLY (ply-rs-bw, behind a guard on its header's counts) and
+//! STL (stl_io, behind a guard on the binary triangle count).
 //!
 //! The whole file is read into memory first, so an empty file, binary garbage or a truncated file
 //! becomes a [`MeshError`] naming the file, never a panic. Polygons are fan-triangulated.
@@ -13,7 +14,7 @@ use super::{MeshError, TriMesh};
 
 /// Reads a triangle mesh from `path`, choosing the format by extension (case-insensitive):
 ///
-/// * `.obj`: Wavefront OBJ via tobj; all objects and groups merged, polygons fan-triangulated,
+/// * `.obj`: Wavefront OBJ ([`load_obj`]); all objects and groups merged, polygons fan-triangulated,
 ///   points and lines ignored, materials not read.
 /// * `.ply`: ascii or binary PLY via ply-rs-bw; `vertex` (x, y, z) and `face` (`vertex_indices` or
 ///   `vertex_index`) elements; a per-vertex scalar named `temperature` goes to
@@ -25,9 +26,9 @@ use super::{MeshError, TriMesh};
 ///
 /// The result passes the checks of [`TriMesh::from_arrays`].
 pub fn load(path: &Path) -> Result<TriMesh, MeshError> {
-    let bytes = std::fs::read(path).map_err(|source| MeshError::Io {
+    let bytes = std::fs::read(path).map_err(|error| MeshError::Io {
         path: path.to_path_buf(),
-        source,
+        error,
     })?;
     load_bytes(path, &bytes)
 }
@@ -67,113 +68,118 @@ fn parse_error(path: &Path, line: Option<usize>, detail: impl Into<String>) -> M
     }
 }
 
-/// Turns polygons (already checked against the vertex count) into a validated mesh.
-fn from_polygons(
-    path: &Path,
-    vertices: Vec<Vec3>,
-    polygons: &[Vec<u32>],
-) -> Result<TriMesh, MeshError> {
-    let mut triangles = Vec::with_capacity(polygons.len());
-    let mut skipped = 0;
-    for polygon in polygons {
-        match polygon.as_slice() {
-            [first, rest @ ..] if rest.len() >= 2 => {
-                triangles.extend(rest.windows(2).map(|pair| [*first, pair[0], pair[1]]));
-            }
-            _ => skipped += 1,
-        }
-    }
-    let mut mesh = TriMesh::from_arrays(vertices, triangles, Some(path.to_path_buf()))?;
-    // Faces with fewer than three corners have no area; count them with the dropped degenerates.
-    mesh.dropped_degenerate += skipped;
-    Ok(mesh)
-}
-
-/// Checks each polygon's indices against the vertex count, reporting the polygon's index in the file.
-fn check_indices(
-    path: &Path,
-    polygons: &[Vec<i64>],
+/// Triangles of polygons fan-triangulated as they are read, each index checked against the vertex
+/// count, so that no per-polygon list is kept (a file of empty or huge polygons costs what it holds).
+struct FanTriangles<'a> {
+    path: &'a Path,
     vertex_count: usize,
-) -> Result<Vec<Vec<u32>>, MeshError> {
-    polygons
-        .iter()
-        .enumerate()
-        .map(|(face, polygon)| {
-            polygon
-                .iter()
-                .map(|&index| {
-                    usize::try_from(index)
-                        .ok()
-                        .filter(|&i| i < vertex_count)
-                        .map(|i| i as u32)
-                        .ok_or(MeshError::IndexOutOfRange {
-                            path: Some(path.to_path_buf()),
-                            face,
-                            index,
-                            vertex_count,
-                        })
-                })
-                .collect()
-        })
-        .collect()
+    triangles: Vec<[u32; 3]>,
+    /// Polygons with fewer than three corners (no area).
+    skipped: usize,
+    /// Polygons pushed so far: the index of the next one in the file.
+    polygons: usize,
 }
 
-fn load_obj(path: &Path, bytes: &[u8]) -> Result<TriMesh, MeshError> {
-    // Position indices stay as in the file (no single index), so shared corners stay shared.
-    let options = tobj::LoadOptions {
-        triangulate: true,
-        ignore_points: true,
-        ignore_lines: true,
-        ..Default::default()
-    };
-    // Materials do not matter for sampling; a missing .mtl must not fail the load.
-    let (models, _materials) = tobj::load_obj_buf(&mut &bytes[..], &options, |_| {
-        Err(tobj::LoadError::OpenFileFailed)
+impl<'a> FanTriangles<'a> {
+    fn new(path: &'a Path, vertex_count: usize) -> Self {
+        Self { path, vertex_count, triangles: Vec::new(), skipped: 0, polygons: 0 }
+    }
+
+    /// Adds one polygon's corners; an index that is negative or not below the vertex count is an
+    /// error naming the polygon's index in the file.
+    fn push(&mut self, corners: impl IntoIterator<Item = i64>) -> Result<(), MeshError> {
+        let face = self.polygons;
+        self.polygons += 1;
+        let (mut first, mut previous, mut count) = (0, 0, 0usize);
+        for index in corners {
+            let checked = usize::try_from(index).ok().filter(|&i| i < self.vertex_count).ok_or(MeshError::IndexOutOfRange {
+                path: Some(self.path.to_path_buf()),
+                face,
+                index,
+                vertex_count: self.vertex_count,
+            })? as u32;
+            match count {
+                0 => first = checked,
+                1 => {}
+                _ => self.triangles.push([first, previous, checked]),
+            }
+            previous = checked;
+            count += 1;
+        }
+        if count < 3 {
+            self.skipped += 1;
+        }
+        Ok(())
+    }
+
+    /// The validated mesh over `vertices`.
+    fn into_mesh(self, vertices: Vec<Vec3>) -> Result<TriMesh, MeshError> {
+        let mut mesh = TriMesh::from_arrays(vertices, self.triangles, Some(self.path.to_path_buf()))?;
+        // Faces with fewer than three corners have no area; count them with the dropped degenerates.
+        mesh.dropped_degenerate += self.skipped;
+        Ok(mesh)
+    }
+}
+
+/// Text of a text format, or an error naming the first byte that is not UTF-8.
+fn text_of<'a>(path: &Path, format: &str, bytes: &'a [u8]) -> Result<&'a str, MeshError> {
+    std::str::from_utf8(bytes).map_err(|error| {
+        parse_error(path, None, format!("{format}: not a text file (invalid UTF-8 at byte {})", error.valid_up_to()))
     })
-    .map_err(|error| parse_error(path, None, format!("OBJ: {error}")))?;
-    let mut vertices = Vec::new();
-    let mut triangles = Vec::new();
-    for model in &models {
-        let offset = vertices.len() as u32;
-        let positions = &model.mesh.positions;
-        vertices.extend(
-            positions
-                .chunks_exact(3)
-                .map(|p| Vec3::new(p[0], p[1], p[2])),
-        );
-        triangles.extend(
-            model
-                .mesh
-                .indices
-                .chunks_exact(3)
-                .map(|t| [t[0] + offset, t[1] + offset, t[2] + offset]),
-        );
-    }
-    if models.len() > 1 {
-        weld_exact(&mut vertices, &mut triangles);
-    }
-    TriMesh::from_arrays(vertices, triangles, Some(path.to_path_buf()))
 }
 
-/// Merges bit-identical positions: tobj gives each OBJ object its own copy of shared vertices.
-fn weld_exact(vertices: &mut Vec<Vec3>, triangles: &mut [[u32; 3]]) {
-    let mut first_use = std::collections::HashMap::with_capacity(vertices.len());
-    let mut remap = Vec::with_capacity(vertices.len());
-    let mut welded = Vec::with_capacity(vertices.len());
-    for vertex in vertices.iter() {
-        let key = vertex.to_array().map(f32::to_bits);
-        let index = *first_use.entry(key).or_insert_with(|| {
-            welded.push(*vertex);
-            welded.len() as u32 - 1
-        });
-        remap.push(index);
-    }
-    for triangle in triangles.iter_mut() {
-        for index in triangle.iter_mut() {
-            *index = remap[*index as usize];
+/// Wavefront OBJ, the subset that carries a solid: `v x y z [w …]` positions and `f` polygons whose
+/// corners are `v`, `v/vt`, `v//vn` or `v/vt/vn` (1-based, or negative: relative to the positions read
+/// so far); texture coordinates, normals, groups, objects, materials, smoothing groups, points, lines and
+/// unknown statements are skipped, and a `\` at the end of a line continues it. One vertex numbering
+/// for the whole file, so shared corners stay shared across groups and objects.
+///
+/// Our own parser rather than tobj's: tobj multiplies texture and normal indices unchecked (`vt * 2`,
+/// `vn * 3`), so an index like `-13` with no such entry overflows (a panic with overflow checks, a wrong
+/// index without), and it copies vertices per object.
+fn load_obj(path: &Path, bytes: &[u8]) -> Result<TriMesh, MeshError> {
+    let text = text_of(path, "OBJ", bytes)?;
+    let error = |line: usize, detail: String| parse_error(path, Some(line), format!("OBJ: {detail}"));
+    let vertex_count = obj_statements(text).filter(|(_, statement)| statement.split_whitespace().next() == Some("v")).count();
+
+    let mut vertices = Vec::with_capacity(vertex_count);
+    let mut fan = FanTriangles::new(path, vertex_count);
+    let mut polygon = Vec::new();
+    for (line, statement) in obj_statements(text) {
+        let line = &line;
+        let mut words = statement.split_whitespace();
+        match words.next() {
+            Some("v") => {
+                let mut coordinates = [0.0f32; 3];
+                for coordinate in &mut coordinates {
+                    *coordinate = words
+                        .next()
+                        .and_then(|word| word.parse::<f32>().ok())
+                        .ok_or_else(|| error(*line, format!("vertex {}: expected x y z, found `{}`", vertices.len() + 1, statement.trim())))?;
+                }
+                vertices.push(Vec3::from_array(coordinates));
+            }
+            Some("f") => {
+                polygon.clear();
+                for corner in words {
+                    let position = corner.split('/').next().unwrap_or("");
+                    let index: i64 = position
+                        .parse()
+                        .map_err(|_| error(*line, format!("face corner `{corner}`: the vertex index is not an integer")))?;
+                    // 1-based, or relative to the vertices read so far; 0 is no vertex.
+                    let resolved = match index {
+                        0 => return Err(error(*line, format!("face corner `{corner}`: vertex indices start at 1"))),
+                        positive if positive > 0 => positive - 1,
+                        negative => vertices.len() as i64 + negative,
+                    };
+                    polygon.push(resolved);
+                }
+                fan.push(polygon.iter().copied())?;
+            }
+            _ => {}
         }
     }
-    *vertices = welded;
+    fan.into_mesh(vertices)
 }
 
 /// PLY `vertex` element: position and the optional temperature.
@@ -255,6 +261,7 @@ fn load_ply(path: &Path, bytes: &[u8]) -> Result<TriMesh, MeshError> {
     let ignored_parser = Parser::<PlyIgnored>::new();
     let mut reader = Reader::new(bytes);
     let header = vertex_parser.read_header(&mut reader).map_err(ply_error)?;
+    check_ply_counts(path, &header, reader.get_ref().len())?;
 
     let vertex_element = header
         .elements
@@ -314,19 +321,86 @@ fn load_ply(path: &Path, bytes: &[u8]) -> Result<TriMesh, MeshError> {
     let (Some(vertices), Some(faces)) = (vertices, faces) else {
         return Err(parse_error(path, None, "PLY: vertex or face data missing"));
     };
-    let polygons: Vec<Vec<i64>> = faces.into_iter().map(|face| face.indices).collect();
-    let polygons = check_indices(path, &polygons, vertices.len())?;
+    let mut fan = FanTriangles::new(path, vertices.len());
+    for face in faces {
+        fan.push(face.indices)?;
+    }
     let temperatures: Option<Vec<f32>> =
         has_temperature.then(|| vertices.iter().map(|vertex| vertex.temperature).collect());
     let positions = vertices
         .iter()
         .map(|vertex| Vec3::from_array(vertex.position))
         .collect();
-    let mut mesh = from_polygons(path, positions, &polygons)?;
+    let mut mesh = fan.into_mesh(positions)?;
     if let Some(temperatures) = temperatures {
         mesh.set_vertex_values(temperatures)?;
     }
     Ok(mesh)
+}
+
+/// The statements of OBJ text with their (first) line numbers: comments cut, lines ending in `\\` joined
+/// with the next. Borrowed from the text except where lines were joined.
+fn obj_statements(text: &str) -> impl Iterator<Item = (usize, std::borrow::Cow<'_, str>)> {
+    fn uncommented(line: &str) -> &str {
+        line.split('#').next().unwrap_or("")
+    }
+    let mut lines = text.lines().enumerate();
+    std::iter::from_fn(move || {
+        let (index, first) = lines.next()?;
+        let mut statement = std::borrow::Cow::Borrowed(uncommented(first));
+        while let Some(body) = statement.trim_end().strip_suffix('\\') {
+            let mut joined = body.to_owned();
+            joined.push(' ');
+            let Some((_, next)) = lines.next() else {
+                statement = joined.into();
+                break;
+            };
+            joined.push_str(uncommented(next));
+            statement = joined.into();
+        }
+        Some((index + 1, statement))
+    })
+}
+
+/// Refuses a PLY header whose element counts need more bytes than follow it, before ply-rs-bw reads (and
+/// reserves for) them: each element takes at least one byte, in binary the sum of its scalars and list
+/// counts, in ascii a digit and a separator per property. So the work and the memory of the payload are
+/// bounded by the file's size, whatever the header claims (an element with no properties is otherwise
+/// read `count` times from no bytes at all).
+fn check_ply_counts(path: &Path, header: &ply_rs_bw::ply::Header, payload_bytes: usize) -> Result<(), MeshError> {
+    use ply_rs_bw::ply::{Encoding, PropertyType, ScalarType};
+    let scalar_bytes = |scalar: &ScalarType| match scalar {
+        ScalarType::Char | ScalarType::UChar => 1,
+        ScalarType::Short | ScalarType::UShort => 2,
+        ScalarType::Int | ScalarType::UInt | ScalarType::Float => 4,
+        ScalarType::Double => 8,
+    };
+    let mut needed = 0usize;
+    for (name, element) in &header.elements {
+        let per_element = match header.encoding {
+            Encoding::Ascii => 2 * element.properties.len(),
+            Encoding::BinaryBigEndian | Encoding::BinaryLittleEndian => element
+                .properties
+                .values()
+                .map(|property| match &property.data_type {
+                    PropertyType::Scalar(scalar) | PropertyType::List(scalar, _) => scalar_bytes(scalar),
+                })
+                .sum(),
+        }
+        .max(1);
+        needed = element.count.checked_mul(per_element).and_then(|bytes| bytes.checked_add(needed)).unwrap_or(usize::MAX);
+        if needed > payload_bytes {
+            return Err(parse_error(
+                path,
+                None,
+                format!(
+                    "PLY: the header declares {} `{name}` elements (at least {per_element} bytes each), more than the {payload_bytes} bytes after the header hold",
+                    element.count
+                ),
+            ));
+        }
+    }
+    Ok(())
 }
 
 /// Size of a binary STL: 80-byte header, u32 count, 50 bytes per triangle.
@@ -392,24 +466,14 @@ fn load_stl(path: &Path, bytes: &[u8]) -> Result<TriMesh, MeshError> {
 }
 
 fn load_off(path: &Path, bytes: &[u8]) -> Result<TriMesh, MeshError> {
-    let text = std::str::from_utf8(bytes).map_err(|error| {
-        parse_error(
-            path,
-            None,
-            format!(
-                "OFF: not a text file (invalid UTF-8 at byte {})",
-                error.valid_up_to()
-            ),
-        )
-    })?;
-    let (vertices, polygons) = parse_off(path, text)?;
-    let polygons = check_indices(path, &polygons, vertices.len())?;
-    from_polygons(path, vertices, &polygons)
+    let text = text_of(path, "OFF", bytes)?;
+    let (vertices, fan) = parse_off(path, text)?;
+    fan.into_mesh(vertices)
 }
 
-/// Parses OFF text into vertices and polygons (indices unchecked). Line-based, as colours after the
+/// Parses OFF text into vertices and fan-triangulated polygons. Line-based, as colours after the
 /// indices make the format ambiguous otherwise.
-fn parse_off(path: &Path, text: &str) -> Result<(Vec<Vec3>, Vec<Vec<i64>>), MeshError> {
+fn parse_off<'a>(path: &'a Path, text: &str) -> Result<(Vec<Vec3>, FanTriangles<'a>), MeshError> {
     let mut lines = text
         .lines()
         .enumerate()
@@ -482,7 +546,9 @@ fn parse_off(path: &Path, text: &str) -> Result<(Vec<Vec3>, Vec<Vec<i64>>), Mesh
         }
         vertices.push(Vec3::from_array(coordinates));
     }
-    let mut polygons = Vec::with_capacity(face_count.min(text.len() / 6));
+    let mut fan = FanTriangles::new(path, vertices.len());
+    // One polygon's indices at a time, so the buffer is as long as the longest face line.
+    let mut polygon = Vec::new();
     for face in 0..face_count {
         let (line_number, line) = lines.next().ok_or_else(|| {
             error(
@@ -500,24 +566,20 @@ fn parse_off(path: &Path, text: &str) -> Result<(Vec<Vec3>, Vec<Vec<i64>>), Mesh
                     format!("face {face}: expected a corner count, found `{line}`"),
                 )
             })?;
-        let polygon = words
-            .by_ref()
-            .take(corners)
-            .map(|word| word.parse::<i64>().ok())
-            .collect::<Option<Vec<i64>>>()
-            .filter(|polygon| polygon.len() == corners)
-            .ok_or_else(|| {
-                error(
-                    line_number,
-                    format!("face {face}: expected {corners} vertex indices, found `{line}`"),
-                )
-            })?;
-        polygons.push(polygon);
+        let short = || error(line_number, format!("face {face}: expected {corners} vertex indices, found `{line}`"));
+        polygon.clear();
+        for word in words.by_ref().take(corners) {
+            polygon.push(word.parse::<i64>().map_err(|_| short())?);
+        }
+        if polygon.len() != corners {
+            return Err(short());
+        }
+        fan.push(polygon.iter().copied())?;
     }
-    Ok((vertices, polygons))
+    Ok((vertices, fan))
 }
 
 #[cfg(test)]
-pub(super) fn parse_off_text(text: &str) -> Result<(Vec<Vec3>, Vec<Vec<i64>>), MeshError> {
-    parse_off(Path::new("test.off"), text)
+pub(super) fn parse_off_text(text: &str) -> Result<(Vec<Vec3>, Vec<[u32; 3]>), MeshError> {
+    parse_off(Path::new("test.off"), text).map(|(vertices, fan)| (vertices, fan.triangles))
 }

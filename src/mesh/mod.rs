@@ -18,11 +18,12 @@
 //!   inside function accepts; [`sample_mesh`] and [`sample_primitive`] are the two callers the scene
 //!   needs. [`TriMesh::sample_surface`] places boundary particles on collider meshes (Akinci et al. 2012).
 //!
-//! The module is self-contained (std, glam, rayon, thiserror and the three format crates) and reports
+//! The module is self-contained (std, glam, rayon, thiserror and the two format crates) and reports
 //! every failure as a [`MeshError`] that names the file it came from.
 
 mod bvh;
 mod load;
+mod orient;
 mod primitive;
 mod sample;
 mod winding;
@@ -47,13 +48,12 @@ pub use winding::{ClosestPoint, WindingNumber};
 #[non_exhaustive]
 pub enum MeshError {
     /// The file could not be opened or read.
-    #[error("cannot read mesh file {}: {source}", .path.display())]
+    #[error("cannot read mesh file {}: {error}", .path.display())]
     Io {
         /// File that was being read.
         path: PathBuf,
-        /// What the operating system reported.
-        #[source]
-        source: std::io::Error,
+        /// What the operating system reported (shown in the message, so not also a `source()`).
+        error: std::io::Error,
     },
     /// The file is not valid for its format (also: binary garbage, a truncated file).
     #[error("cannot parse {}{}: {detail}", .path.display(), line_suffix(*.line))]
