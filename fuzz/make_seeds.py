@@ -5,6 +5,10 @@ into every other format and encoding the loaders read (ascii and binary PLY in b
 binary STL, OBJ with and without texture and normal indices, OFF variants); the scenes are the bundled
 ones plus one that sets every field. Deterministic: running it again writes the same bytes.
 
+The USD layers of fuzz/seeds/usd_layer/ are not written here: they are viscomelt's own output (the
+stage, a clip and the manifest of the point cache and of the surface mesh, crate and text) of a 27-particle
+wax cube over 2 frames, copied from `viscomelt run` and left alone by this script.
+
     python3 fuzz/make_seeds.py
 """
 
@@ -240,8 +244,6 @@ mesh = { file = "surface.usda", adaptivity = 0.1 }
 
 
 def main() -> None:
-    if SEEDS.exists():
-        shutil.rmtree(SEEDS)
     data = ROOT / "tests" / "data"
     eight = read_off(data / "eight.off")
     sphere = read_ascii_ply(data / "sphere.ply")
@@ -281,6 +283,8 @@ def main() -> None:
     }
     for target, files in seeds.items():
         folder = SEEDS / target
+        if folder.exists():
+            shutil.rmtree(folder)
         folder.mkdir(parents=True)
         for name, content in files.items():
             (folder / name).write_bytes(content)

@@ -18,7 +18,7 @@ seconds=${1:-1800}
 rounds=${2:-0}
 shift $(( $# < 2 ? $# : 2 ))
 targets=("$@")
-[ ${#targets[@]} -gt 0 ] || targets=(scene mesh_obj mesh_ply mesh_stl mesh_off)
+[ ${#targets[@]} -gt 0 ] || targets=(scene mesh_obj mesh_ply mesh_stl mesh_off usd_layer)
 
 if ! cargo +nightly fuzz --version >/dev/null 2>&1; then
     cargo install --locked cargo-fuzz

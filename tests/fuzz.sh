@@ -20,7 +20,7 @@ installed=$SECONDS
 (cd fuzz && cargo +nightly fuzz build -s none --codegen-units 16)
 built=$SECONDS
 
-for target in scene mesh_obj mesh_ply mesh_stl mesh_off; do
+for target in scene mesh_obj mesh_ply mesh_stl mesh_off usd_layer; do
     inputs=("fuzz/seeds/$target")
     [ -d "tests/data/fuzz/$target" ] && inputs+=("tests/data/fuzz/$target")
     corpus=$(mktemp -d)

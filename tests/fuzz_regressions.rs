@@ -41,6 +41,7 @@ fn each_file(dir: &Path, check: impl Fn(&[u8])) -> usize {
 fn check_target(target: &str) -> usize {
     let check = |data: &[u8]| match target {
         "scene" => fuzz_checks::check_scene_text(data),
+        "usd_layer" => fuzz_checks::check_usd_layer(data),
         mesh => fuzz_checks::check_mesh_file(&format!("fuzz.{}", mesh.trim_start_matches("mesh_")), data),
     };
     each_file(&root().join("tests/data/fuzz").join(target), check) + each_file(&root().join("fuzz/seeds").join(target), check)
@@ -49,7 +50,7 @@ fn check_target(target: &str) -> usize {
 #[test]
 fn fuzz_findings_and_seeds_load_or_fail_with_the_documented_error() {
     let _serial = serial();
-    for target in ["scene", "mesh_obj", "mesh_ply", "mesh_stl", "mesh_off"] {
+    for target in ["scene", "mesh_obj", "mesh_ply", "mesh_stl", "mesh_off", "usd_layer"] {
         let count = check_target(target);
         assert!(count >= 4, "{target}: only {count} inputs (the seeds alone are 4 or more)");
     }

@@ -182,3 +182,25 @@ pub fn check_scene_text(data: &[u8]) {
         }
     }
 }
+
+/// Parses `data` as the USD layer `fuzz.usd` (either encoding, by its first bytes) and checks that it
+/// decodes or gives a [`viscomelt::usd::read::ReadError`] naming the file, holding no more heap at its peak
+/// than [`ALLOCATION_PER_INPUT_BYTE`] × the file size + [`ALLOCATION_SLACK`] (crate sections declare their
+/// sizes and counts: a claim beyond the file is an error before anything is reserved). Panics on a breach.
+pub fn check_usd_layer(data: &[u8]) {
+    let name = "fuzz.usd";
+    let (parsed, peak) = peak_heap_during(|| viscomelt::usd::read::parse_layer(data, Path::new(name)));
+    let allowed = ALLOCATION_PER_INPUT_BYTE * data.len() + ALLOCATION_SLACK;
+    assert!(peak <= allowed, "{name}: decoding {} bytes held {peak} heap bytes at its peak, more than {allowed}", data.len());
+    match parsed {
+        Ok(layer) => {
+            for path in layer.specs.keys() {
+                assert!(path.starts_with('/'), "{name}: a spec path {path:?} is not absolute");
+            }
+        }
+        Err(error) => {
+            let message = error.to_string();
+            assert!(message.contains(name), "the error does not name {name}: {message}");
+        }
+    }
+}

@@ -12,9 +12,11 @@
 #include <openvdb/tools/VolumeToMesh.h>
 
 #include <algorithm>
+#include <cerrno>
 #include <cstdint>
 #include <cstring>
 #include <exception>
+#include <fstream>
 #include <mutex>
 #include <string>
 #include <vector>
@@ -222,24 +224,37 @@ int vm_level_set_set_temperature(vm_level_set* level_set, const float* values, s
     });
 }
 
-// Writes the grids to `path` (blosc compression, full-precision floats). The caller makes the
-// write atomic (temporary name, fsync, rename).
+// `openvdb::io::File::write` does not look at its stream after writing, so a full disk leaves a short
+// file and no error. This is the same write (the archive's header, metadata and grids to a seekable
+// file stream) with the stream checked once it is closed.
+class CheckedArchive : public openvdb::io::Archive {
+public:
+    void write_file(const char* path, const openvdb::GridCPtrVec& grids, const openvdb::MetaMap& meta) const {
+        std::ofstream stream(path, std::ios_base::out | std::ios_base::binary);
+        if (stream.fail()) OPENVDB_THROW(openvdb::IoError, "could not open " << path << " for writing: " << std::strerror(errno));
+        openvdb::io::Archive::write(stream, grids, /*seekable=*/true, meta);
+        stream.close();
+        if (stream.fail()) OPENVDB_THROW(openvdb::IoError, "could not write all of " << path << ": " << std::strerror(errno));
+    }
+};
+
+// Writes the grids to `path` (blosc compression, full-precision floats); a write that fails part-way
+// (a full disk) is an error. The caller makes the write atomic (temporary name, fsync, rename).
 int vm_level_set_write(const vm_level_set* level_set, const char* path, char* message, size_t message_length) {
     return guarded(message, message_length, [&] {
         if (level_set == nullptr || path == nullptr) return VM_INVALID_ARGUMENT;
-        openvdb::GridPtrVec grids;
+        openvdb::GridCPtrVec grids;
         level_set->surface->setSaveFloatAsHalf(false);
         grids.push_back(level_set->surface);
         if (level_set->temperature) {
             level_set->temperature->setSaveFloatAsHalf(false);
             grids.push_back(level_set->temperature);
         }
-        openvdb::io::File file(path);
-        file.setCompression(openvdb::io::COMPRESS_BLOSC | openvdb::io::COMPRESS_ACTIVE_MASK);
+        CheckedArchive archive;
+        archive.setCompression(openvdb::io::COMPRESS_BLOSC | openvdb::io::COMPRESS_ACTIVE_MASK);
         openvdb::MetaMap meta;
         meta.insertMeta("creator", openvdb::StringMetadata("viscomelt"));
-        file.write(grids, meta);
-        file.close();
+        archive.write_file(path, grids, meta);
         return VM_OK;
     });
 }
