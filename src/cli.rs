@@ -50,6 +50,16 @@ enum Command {
         /// Print JSON instead of a table.
         #[arg(long)]
         json: bool,
+        /// Simulated time of each comparison scene (dam breaks, demo) instead of its own, s.
+        #[arg(long)]
+        time: Option<f64>,
+        /// The scale sweep (cost per particle-step, 10k to 1M particles) instead of the scenes.
+        #[arg(long)]
+        scale: bool,
+        /// Also write the level-set benchmarks' particle sets into this directory as binary PLY
+        /// (levelset_100k.ply, levelset_1m.ply), e.g. for splashsurf.
+        #[arg(long, value_name = "DIR")]
+        particles: Option<PathBuf>,
     },
     /// The reference suite (REFERENCES.md) at three or more resolutions, or with --stress the
     /// stiff and extreme suite: a table per case, a CSV, a Markdown report and a PNG plot of error
@@ -142,8 +152,15 @@ fn execute(cli: Cli) -> anyhow::Result<()> {
             run(&scene, &output, Some(bunny))
         }
         Command::Check { scene } => check(&scene),
-        Command::Bench { steps, only, json } => {
-            let report = crate::bench::run_benchmarks(steps, only.as_deref())?;
+        Command::Bench { steps, only, json, time, scale, particles } => {
+            if let Some(dir) = &particles {
+                for (name, count, _) in crate::bench::levelset::CASES {
+                    let path = dir.join(format!("{name}.ply"));
+                    crate::bench::levelset::write_ply(&path, &crate::bench::levelset::ball_of(count))
+                        .with_context(|| format!("--particles: cannot write {}", path.display()))?;
+                }
+            }
+            let report = crate::bench::run_benchmarks(&crate::bench::BenchOptions { steps, only, time, scale })?;
             if json {
                 println!("{}", serde_json::to_string_pretty(&report)?);
             } else {

@@ -5,12 +5,17 @@
 //! - `surface`: a `FloatGrid` of class level set, transform a uniform scale by `voxel_size` (index
 //!   (i, j, k) sits at (i, j, k) × voxel_size metres), narrow band of [`HALF_WIDTH_VOXELS`] voxels
 //!   on each side of the zero crossing, built as follows:
-//!   1. `ParticlesToLevelSet` rasterises the union of spheres of `particle_radius` (default the
-//!      particle spacing, so the spheres of neighbouring lattice particles overlap and the union has
-//!      no holes) around every particle of every object; `levelSetRebuild` turns it into a signed
-//!      distance on the band (the raw union keeps the whole interior active).
-//!   2. `LevelSetFilter` smooths it: `smoothing` passes of `filter` (default one Gaussian pass of width 1).
-//!   3. The surface is moved inward by [`calibrated_erosion`]: the union of spheres sits about
+//!   1. [`raster::sphere_union_band`] computes, straight into the grid's leaf buffers, the signed
+//!      distance to the union of spheres of `particle_radius` (default the particle spacing, so the
+//!      spheres of neighbouring lattice particles overlap and the union has no holes) around every
+//!      particle of every object, on the band only. Where the
+//!      melt meets a collider the distance is clipped to the collider's ([`clip`]), so that the
+//!      surface there ends up on the collider's surface rather than inside it.
+//!   2. `LevelSetFilter` smooths it: `smoothing` passes of `filter` (default one Gaussian pass of
+//!      width 1), each of which leaves a signed distance on the band.
+//!   3. The surface is moved inward by [`calibrated_erosion`] (a shift of the signed distance, whose
+//!      band a `LevelSetTracker` pass then restores; see [`LevelSet::filter`]): the union of spheres
+//!      sits about
 //!      `particle_radius` outside the outermost particle centres, but the sampled solid ended half a
 //!      spacing out (each lattice particle stands for a cube of spacing³). The erosion is measured
 //!      once per run on a small lattice block built with the same settings, so a flat face lands
@@ -31,7 +36,13 @@ use std::path::{Path, PathBuf};
 
 use glam::Vec3;
 use rayon::prelude::*;
-use viscomelt_openvdb::{FilterOperation, LevelSet, OpenVdbError};
+use viscomelt_openvdb::{FilterOperation, LeafBuffer, LevelSet, OpenVdbError};
+
+pub mod clip;
+pub mod raster;
+
+use clip::Colliders;
+use raster::{BandLeaf, SphereBand};
 
 use crate::scene::{Scene, SmoothingFilter, VdbSpec};
 
@@ -47,6 +58,9 @@ pub enum VdbError {
     /// The file or its directory could not be written.
     #[error("[output] field `vdb`: cannot write {}: {source}", path.display())]
     Io { path: PathBuf, source: std::io::Error },
+    /// A mesh collider, needed to clip the level set, could not be read.
+    #[error("[[collider]] field `mesh`: {source}")]
+    Collider { source: crate::mesh::MeshError },
 }
 
 /// The level-set parameters in force for a scene.
@@ -102,8 +116,7 @@ const CALIBRATION_PARTICLES: usize = 10;
 /// the filter, so the distance is measured: a block of 10³ lattice particles is rasterised and
 /// filtered with `settings`, and the signed distance is sampled on a 16 × 16 grid over the middle
 /// 2 × 2 cells of each of its six faces at the face's true position (two Newton steps on the height
-/// along the normal, |∇φ| = 1). Runs once per run (0.43 s measured with the default settings,
-/// whatever the spacing, on a loaded 2-core machine).
+/// along the normal, |∇φ| = 1). Runs once per run.
 pub fn calibrated_erosion(settings: &LevelSetSettings) -> Result<f64, OpenVdbError> {
     let s = settings.particle_spacing;
     let m = CALIBRATION_PARTICLES;
@@ -111,14 +124,12 @@ pub fn calibrated_erosion(settings: &LevelSetSettings) -> Result<f64, OpenVdbErr
     for i in 0..m {
         for j in 0..m {
             for k in 0..m {
-                block.push([(i as f64 + 0.5) * s, (j as f64 + 0.5) * s, (k as f64 + 0.5) * s].map(|c| c as f32));
+                block.push(Vec3::new(((i as f64 + 0.5) * s) as f32, ((j as f64 + 0.5) * s) as f32, ((k as f64 + 0.5) * s) as f32));
             }
         }
     }
-    let mut level_set = LevelSet::from_particles(&block, settings.particle_radius, settings.voxel_size, HALF_WIDTH_VOXELS)?.0;
-    if settings.smoothing > 0 {
-        level_set.filter(filter_operation(settings.filter), settings.filter_width, settings.smoothing)?;
-    }
+    let mut level_set = union_level_set(&block, settings, 0.0, &Colliders::default())?;
+    level_set.filter(filter_operation(settings.filter), settings.filter_width, settings.smoothing, 0.0)?;
     let side = m as f64 * s;
     const SAMPLES: usize = 16;
     // Points on the six true faces (axis, side) with the outward normal.
@@ -159,6 +170,27 @@ pub fn calibrated_erosion(settings: &LevelSetSettings) -> Result<f64, OpenVdbErr
     Ok(displacement.iter().sum::<f64>() / displacement.len() as f64)
 }
 
+/// The band of the union of spheres of `settings.particle_radius` around `positions` ([`raster`]),
+/// as an OpenVDB level set. Where a collider is within reach, the level set is at least −ψ −
+/// `erosion` (ψ the collider's signed distance), so that after the erosion it is at least −ψ: the
+/// melt's surface against a collider is the collider's.
+fn union_level_set(positions: &[Vec3], settings: &LevelSetSettings, erosion: f64, colliders: &Colliders) -> Result<LevelSet, OpenVdbError> {
+    let band = SphereBand {
+        voxel_size: settings.voxel_size,
+        particle_radius: settings.particle_radius,
+        half_width_voxels: HALF_WIDTH_VOXELS,
+        offset: 0.0,
+    };
+    let erosion = erosion as f32;
+    let leaves: Vec<BandLeaf> = if colliders.is_empty() {
+        raster::sphere_union_band(positions, &band, &|_, _| None)
+    } else {
+        raster::sphere_union_band(positions, &band, &|x, reach| colliders.lower_bound(x, reach + erosion).map(|b| b - erosion))
+    };
+    let buffers: Vec<LeafBuffer<'_>> = leaves.iter().map(|l| LeafBuffer { origin: l.origin, values: &l.values, active: l.active }).collect();
+    LevelSet::from_leaves(&buffers, settings.voxel_size, HALF_WIDTH_VOXELS)
+}
+
 fn filter_operation(filter: SmoothingFilter) -> FilterOperation {
     match filter {
         SmoothingFilter::Mean => FilterOperation::Mean,
@@ -169,18 +201,24 @@ fn filter_operation(filter: SmoothingFilter) -> FilterOperation {
     }
 }
 
-/// Builds level sets with fixed settings and the erosion measured for them.
-#[derive(Debug, Clone)]
+/// Builds level sets with fixed settings and the erosion measured for them, clipped at colliders.
+#[derive(Debug)]
 pub struct LevelSetBuilder {
     settings: LevelSetSettings,
     erosion: f64,
+    colliders: Colliders,
 }
 
 impl LevelSetBuilder {
-    /// Measures the erosion for `settings` ([`calibrated_erosion`]).
+    /// Measures the erosion for `settings` ([`calibrated_erosion`]); clips at no collider.
     pub fn new(settings: LevelSetSettings) -> Result<Self, VdbError> {
         let erosion = calibrated_erosion(&settings).map_err(|source| VdbError::OpenVdb { frame: 0, source })?;
-        Ok(Self { settings, erosion })
+        Ok(Self { settings, erosion, colliders: Colliders::default() })
+    }
+
+    /// The same builder, clipping every level set at `colliders` ([`clip`]).
+    pub fn with_colliders(self, colliders: Colliders) -> Self {
+        Self { colliders, ..self }
     }
 
     /// The settings in force.
@@ -196,27 +234,39 @@ impl LevelSetBuilder {
     /// Builds frame `frame`'s level set of `positions` (m); with `temperatures` (°C, one per
     /// position) and `settings.temperature`, adds the temperature grid.
     pub fn build(&self, frame: i64, positions: &[Vec3], temperatures: Option<&[f32]>) -> Result<LevelSet, VdbError> {
-        let settings = &self.settings;
-        let wrap = |source| VdbError::OpenVdb { frame, source };
-        let xyz: Vec<[f32; 3]> = positions.iter().map(|p| p.to_array()).collect();
-        let (mut level_set, _skipped) =
-            LevelSet::from_particles(&xyz, settings.particle_radius, settings.voxel_size, HALF_WIDTH_VOXELS).map_err(wrap)?;
-        if settings.smoothing > 0 {
-            level_set.filter(filter_operation(settings.filter), settings.filter_width, settings.smoothing).map_err(wrap)?;
-        }
-        if self.erosion != 0.0 {
-            level_set.offset(self.erosion).map_err(wrap)?;
-        }
-        if settings.temperature
-            && let Some(temperatures) = temperatures
-        {
-            let voxels = level_set.active_voxels().map_err(wrap)?;
-            let support_radius = 2.0 * settings.particle_spacing as f32;
-            let (values, background) =
-                rasterise_temperature(positions, temperatures, &voxels, settings.voxel_size as f32, support_radius);
-            level_set.set_temperature(&values, background).map_err(wrap)?;
+        let mut level_set = self.rasterise(frame, positions)?;
+        self.smooth(frame, &mut level_set)?;
+        if let Some(temperatures) = temperatures {
+            self.add_temperature(frame, &mut level_set, positions, temperatures)?;
         }
         Ok(level_set)
+    }
+
+    /// Step 1 of [`LevelSetBuilder::build`]: the signed distance to the union of spheres, clipped
+    /// at the colliders ([`raster`]).
+    pub fn rasterise(&self, frame: i64, positions: &[Vec3]) -> Result<LevelSet, VdbError> {
+        union_level_set(positions, &self.settings, self.erosion, &self.colliders).map_err(|source| VdbError::OpenVdb { frame, source })
+    }
+
+    /// Steps 2 and 3: the `smoothing` passes of the filter, then the erosion.
+    pub fn smooth(&self, frame: i64, level_set: &mut LevelSet) -> Result<(), VdbError> {
+        let settings = &self.settings;
+        level_set
+            .filter(filter_operation(settings.filter), settings.filter_width, settings.smoothing, self.erosion)
+            .map_err(|source| VdbError::OpenVdb { frame, source })
+    }
+
+    /// Step 4, where `settings.temperature` asks for it: the temperature grid on the band's voxels.
+    pub fn add_temperature(&self, frame: i64, level_set: &mut LevelSet, positions: &[Vec3], temperatures: &[f32]) -> Result<(), VdbError> {
+        let settings = &self.settings;
+        if !settings.temperature {
+            return Ok(());
+        }
+        let wrap = |source| VdbError::OpenVdb { frame, source };
+        let voxels = level_set.active_voxels().map_err(wrap)?;
+        let support_radius = 2.0 * settings.particle_spacing as f32;
+        let (values, background) = rasterise_temperature(positions, temperatures, &voxels, settings.voxel_size as f32, support_radius);
+        level_set.set_temperature(&values, background).map_err(wrap)
     }
 }
 
@@ -489,7 +539,9 @@ impl SurfaceExport {
             None => None,
         };
         let stage_dir = stage.path().parent().map(Path::to_path_buf).unwrap_or_default();
-        Ok(Some(Self { builder: LevelSetBuilder::new(settings)?, vdb, mesh, stage_dir, vdb_dir: dir.clone() }))
+        let colliders = Colliders::for_scene(scene).map_err(|source| VdbError::Collider { source })?;
+        let builder = LevelSetBuilder::new(settings)?.with_colliders(colliders);
+        Ok(Some(Self { builder, vdb, mesh, stage_dir, vdb_dir: dir.clone() }))
     }
 
     /// Builds the current frame's level set and writes its `.vdb` and mesh; returns the `.vdb` path

@@ -1,17 +1,20 @@
-// C ABI over the system OpenVDB for viscomelt: particles to a narrow-band level set, level-set
-// filtering, an optional temperature grid on the level set's active voxels, blosc-compressed
-// writing and volumeToMesh. Every entry point catches every C++ exception and reports it as a
-// status code plus a message copied into the caller's buffer; no exception crosses the boundary.
+// C ABI over the system OpenVDB for viscomelt: a narrow-band level set from leaf buffers computed
+// by the caller, level-set filtering and erosion, an optional temperature grid on the level set's
+// active voxels, blosc-compressed writing and volumeToMesh. Every entry point catches every C++
+// exception and reports it as a status code plus a message copied into the caller's buffer; no
+// exception crosses the boundary.
 
 #include <openvdb/openvdb.h>
 #include <openvdb/io/File.h>
 #include <openvdb/tools/Interpolation.h>
 #include <openvdb/tools/LevelSetFilter.h>
-#include <openvdb/tools/LevelSetRebuild.h>
-#include <openvdb/tools/ParticlesToLevelSet.h>
+#include <openvdb/tools/LevelSetTracker.h>
+#include <openvdb/tools/SignedFloodFill.h>
 #include <openvdb/tools/VolumeToMesh.h>
+#include <openvdb/tree/LeafManager.h>
 
 #include <algorithm>
+#include <cmath>
 #include <cstdint>
 #include <cstring>
 #include <exception>
@@ -59,21 +62,6 @@ void initialize_once() {
     std::call_once(flag, [] { openvdb::initialize(); });
 }
 
-// Positions as a flat xyz float array, all with one radius (the ParticleList concept of
-// ParticlesToLevelSet.h).
-struct ParticleList {
-    using PosType = openvdb::Vec3R;
-    const float* xyz;
-    size_t count;
-    openvdb::Real radius;
-    size_t size() const { return count; }
-    void getPos(size_t n, openvdb::Vec3R& p) const { p = openvdb::Vec3R(xyz[3 * n], xyz[3 * n + 1], xyz[3 * n + 2]); }
-    void getPosRad(size_t n, openvdb::Vec3R& p, openvdb::Real& r) const {
-        getPos(n, p);
-        r = radius;
-    }
-};
-
 }  // namespace
 
 extern "C" {
@@ -92,32 +80,39 @@ struct vm_mesh {
 // Filter operations; keep in step with `FilterOperation` in lib.rs.
 enum { VM_FILTER_MEAN = 0, VM_FILTER_GAUSSIAN = 1, VM_FILTER_MEDIAN = 2, VM_FILTER_MEAN_CURVATURE = 3, VM_FILTER_LAPLACIAN = 4 };
 
-int vm_level_set_from_particles(const float* xyz, size_t count, double particle_radius, double voxel_size,
-                                double half_width_voxels, vm_level_set** out, size_t* too_small, char* message,
-                                size_t message_length) {
+// A level set from `leaf_count` leaves of 8^3 voxels: leaf n has its voxel (0, 0, 0) at index
+// `origins[3n..3n+3]`, its 512 values at `values[n][0..512]` (offset 64 x + 8 y + z, OpenVDB's
+// order) and its active mask in `masks[8n..8n+8]` (bit b of word w: offset 64 w + b). Voxels
+// outside every leaf take the background (half width x voxel); the signed flood fill then makes
+// the tiles enclosed by negative values negative.
+int vm_level_set_from_leaves(const int32_t* origins, const float* const* values, const uint64_t* masks, size_t leaf_count,
+                             double voxel_size, double half_width_voxels, vm_level_set** out, char* message,
+                             size_t message_length) {
     return guarded(message, message_length, [&] {
-        if (out == nullptr || (xyz == nullptr && count > 0) || !(voxel_size > 0.0) || !(particle_radius > 0.0) ||
-            !(half_width_voxels >= 1.0)) {
-            set_message(message, message_length, "invalid argument to vm_level_set_from_particles");
+        if (out == nullptr || (leaf_count > 0 && (origins == nullptr || values == nullptr || masks == nullptr)) ||
+            !(voxel_size > 0.0) || !(half_width_voxels >= 1.0)) {
+            set_message(message, message_length, "invalid argument to vm_level_set_from_leaves");
             return VM_INVALID_ARGUMENT;
         }
         initialize_once();
-        // The rebuild below needs only the signs around the zero crossing, so the spheres are
-        // rasterised with a band of 1.5 voxels: a quarter of the voxels per sphere of a 3-voxel band.
-        auto grid = openvdb::createLevelSet<openvdb::FloatGrid>(voxel_size, std::min(half_width_voxels, 1.5));
-        {
-            openvdb::tools::ParticlesToLevelSet<openvdb::FloatGrid> raster(*grid);
-            ParticleList particles{xyz, count, particle_radius};
-            raster.rasterizeSpheres(particles);
-            raster.finalize(true);
-            if (too_small != nullptr) *too_small = raster.getMinCount();
+        using Leaf = openvdb::FloatTree::LeafNodeType;
+        static_assert(Leaf::SIZE == 512, "8^3 leaves");
+        const float background = static_cast<float>(voxel_size * half_width_voxels);
+        auto grid = openvdb::createLevelSet<openvdb::FloatGrid>(voxel_size, half_width_voxels);
+        auto& tree = grid->tree();
+        for (size_t n = 0; n < leaf_count; ++n) {
+            const openvdb::Coord origin(origins[3 * n], origins[3 * n + 1], origins[3 * n + 2]);
+            if ((origin.x() & 7) != 0 || (origin.y() & 7) != 0 || (origin.z() & 7) != 0 || tree.probeConstLeaf(origin)) {
+                set_message(message, message_length, "leaf origins must be distinct multiples of 8");
+                return VM_INVALID_ARGUMENT;
+            }
+            auto* leaf = new Leaf(origin, background, false);
+            std::memcpy(leaf->buffer().data(), values[n], Leaf::SIZE * sizeof(float));
+            auto& mask = leaf->getValueMask();
+            for (openvdb::Index w = 0; w < 8; ++w) mask.template getWord<uint64_t>(w) = masks[8 * n + w];
+            tree.addLeaf(leaf);
         }
-        // Spheres of a couple of voxels leave most voxels inside the union in the band, holding the
-        // distance to the nearest sphere rather than to the surface; renormalising that takes many
-        // passes over the whole volume. Rebuilding (mesh the zero crossing, rasterise the exact
-        // distance back) gives the requested band around the surface only, as a signed distance,
-        // in one step.
-        grid = openvdb::tools::levelSetRebuild(*grid, 0.0f, static_cast<float>(half_width_voxels));
+        openvdb::tools::signedFloodFill(tree);
         grid->setName("surface");
         grid->setGridClass(openvdb::GRID_LEVEL_SET);
         *out = new vm_level_set{grid, nullptr};
@@ -127,14 +122,46 @@ int vm_level_set_from_particles(const float* xyz, size_t count, double particle_
 
 void vm_level_set_free(vm_level_set* level_set) { delete level_set; }
 
-int vm_level_set_filter(vm_level_set* level_set, int operation, int width, int iterations, char* message,
-                        size_t message_length) {
+namespace {
+
+// Adds `shift` to every active value of `grid` and turns off those that leave the band (|phi| at or
+// beyond the background), which become +-background.
+void shift_band(openvdb::FloatGrid& grid, float shift) {
+    using Leaf = openvdb::FloatTree::LeafNodeType;
+    const float width = grid.tree().background();
+    openvdb::tree::LeafManager<openvdb::FloatTree> leaves(grid.tree());
+    leaves.foreach([&](Leaf& leaf, size_t) {
+        float* values = leaf.buffer().data();
+        auto& mask = leaf.getValueMask();
+        for (auto it = mask.beginOn(); it; ++it) {
+            const openvdb::Index n = it.pos();
+            const float phi = values[n] + shift;
+            if (std::abs(phi) < width) {
+                values[n] = phi;
+            } else {
+                values[n] = std::copysign(width, phi);
+                mask.setOff(n);
+            }
+        }
+    });
+}
+
+}  // namespace
+
+// `iterations` passes of a LevelSetFilter operation, then an erosion: the surface moves inward by
+// `erosion` (negative: outward). The erosion is a shift of the signed distance the passes leave,
+// exact while it is one, then LevelSetTracker::track (dilate by a voxel, renormalise, trim) once
+// per voxel moved, which restores the band on the side the surface moved away from.
+int vm_level_set_filter(vm_level_set* level_set, int operation, int width, int iterations, double erosion,
+                        char* message, size_t message_length) {
     return guarded(message, message_length, [&] {
-        if (level_set == nullptr || iterations < 0 || width < 1) {
+        if (level_set == nullptr || iterations < 0 || width < 1 || !std::isfinite(erosion) || operation < 0 ||
+            operation > VM_FILTER_LAPLACIAN) {
             set_message(message, message_length, "invalid argument to vm_level_set_filter");
             return VM_INVALID_ARGUMENT;
         }
-        openvdb::tools::LevelSetFilter<openvdb::FloatGrid> filter(*level_set->surface);
+        auto& grid = *level_set->surface;
+        openvdb::tools::LevelSetFilter<openvdb::FloatGrid> filter(grid);
         for (int i = 0; i < iterations; ++i) {
             switch (operation) {
                 case VM_FILTER_MEAN: filter.mean(width); break;
@@ -142,20 +169,13 @@ int vm_level_set_filter(vm_level_set* level_set, int operation, int width, int i
                 case VM_FILTER_MEDIAN: filter.median(width); break;
                 case VM_FILTER_MEAN_CURVATURE: filter.meanCurvature(); break;
                 case VM_FILTER_LAPLACIAN: filter.laplacian(); break;
-                default:
-                    set_message(message, message_length, "unknown filter operation");
-                    return VM_INVALID_ARGUMENT;
             }
         }
-        return VM_OK;
-    });
-}
-
-int vm_level_set_offset(vm_level_set* level_set, double distance, char* message, size_t message_length) {
-    return guarded(message, message_length, [&] {
-        if (level_set == nullptr) return VM_INVALID_ARGUMENT;
-        openvdb::tools::LevelSetFilter<openvdb::FloatGrid> filter(*level_set->surface);
-        filter.offset(static_cast<float>(distance));
+        if (erosion != 0.0) {
+            shift_band(grid, static_cast<float>(erosion));
+            const int tracks = std::max(1, static_cast<int>(std::ceil(std::abs(erosion) / grid.voxelSize()[0])));
+            for (int i = 0; i < tracks; ++i) filter.track();
+        }
         return VM_OK;
     });
 }

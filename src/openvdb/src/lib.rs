@@ -1,7 +1,7 @@
-//! A small binding to the system OpenVDB 10: narrow-band level sets from particles
-//! (`tools::ParticlesToLevelSet`), level-set filtering (`tools::LevelSetFilter`), a temperature
-//! grid on the level set's active voxels, blosc-compressed `.vdb` writing, and surface meshes
-//! (`tools::volumeToMesh`).
+//! A small binding to the system OpenVDB 10: narrow-band level sets from leaf buffers the caller
+//! computes ([`LevelSet::from_leaves`]), level-set filtering (`tools::LevelSetFilter`), a
+//! temperature grid on the level set's active voxels, blosc-compressed `.vdb` writing, and surface
+//! meshes (`tools::volumeToMesh`).
 //!
 //! The C++ side (`cpp/shim.cpp`) exposes a plain C ABI with opaque handles; every entry point
 //! catches every C++ exception and returns a status code and a message. This crate owns the
@@ -24,14 +24,14 @@ mod ffi {
     }
 
     unsafe extern "C" {
-        pub fn vm_level_set_from_particles(
-            xyz: *const f32,
-            count: usize,
-            particle_radius: f64,
+        pub fn vm_level_set_from_leaves(
+            origins: *const i32,
+            values: *const *const f32,
+            masks: *const u64,
+            leaf_count: usize,
             voxel_size: f64,
             half_width_voxels: f64,
             out: *mut *mut vm_level_set,
-            too_small: *mut usize,
             message: *mut c_char,
             message_length: usize,
         ) -> c_int;
@@ -41,12 +41,7 @@ mod ffi {
             operation: c_int,
             width: c_int,
             iterations: c_int,
-            message: *mut c_char,
-            message_length: usize,
-        ) -> c_int;
-        pub fn vm_level_set_offset(
-            level_set: *mut vm_level_set,
-            distance: f64,
+            erosion: f64,
             message: *mut c_char,
             message_length: usize,
         ) -> c_int;
@@ -180,6 +175,17 @@ pub struct LevelSet {
 // The handle owns its grids exclusively; OpenVDB grids may move between threads.
 unsafe impl Send for LevelSet {}
 
+/// One leaf of 8³ voxels for [`LevelSet::from_leaves`].
+#[derive(Debug, Clone, Copy)]
+pub struct LeafBuffer<'a> {
+    /// Index coordinates of the leaf's voxel (0, 0, 0), multiples of 8.
+    pub origin: [i32; 3],
+    /// Signed distance per voxel, m, at offset 64 x + 8 y + z.
+    pub values: &'a [f32; 512],
+    /// Active voxels: bit n % 64 of word n / 64 for offset n.
+    pub active: [u64; 8],
+}
+
 /// A polygon surface from [`LevelSet::to_mesh`]: world-space points and outward-facing faces.
 #[derive(Debug, Clone, Default, PartialEq)]
 pub struct SurfaceMesh {
@@ -192,38 +198,36 @@ pub struct SurfaceMesh {
 }
 
 impl LevelSet {
-    /// Rasterises spheres of `particle_radius` (m) at `positions` into a level set with
-    /// `voxel_size` (m), then rebuilds it (`levelSetRebuild`) as a signed distance on a narrow band
-    /// of `half_width_voxels` on each side of the surface.
-    /// Returns the level set and the number of particles OpenVDB skipped because their radius is
-    /// below its 1.5-voxel minimum.
-    pub fn from_particles(
-        positions: &[[f32; 3]],
-        particle_radius: f64,
-        voxel_size: f64,
-        half_width_voxels: f64,
-    ) -> Result<(Self, usize), OpenVdbError> {
+    /// A level set `FloatGrid` from leaves of 8³ voxels: `leaves[n]` has its voxel (0, 0, 0) at
+    /// index `origin` (a multiple of 8 on each axis, each leaf a different one), the signed distance
+    /// (m) of voxel (x, y, z) of the leaf at `values[64 x + 8 y + z]`, and that voxel active where bit
+    /// `64 x + 8 y + z` of `active` is set (word n / 64, bit n % 64). Voxels in no leaf take the
+    /// background, `half_width_voxels × voxel_size`, signed by `tools::signedFloodFill`, as are the
+    /// leaves' inactive voxels.
+    pub fn from_leaves(leaves: &[LeafBuffer<'_>], voxel_size: f64, half_width_voxels: f64) -> Result<Self, OpenVdbError> {
+        let origins: Vec<[i32; 3]> = leaves.iter().map(|l| l.origin).collect();
+        let values: Vec<*const f32> = leaves.iter().map(|l| l.values.as_ptr()).collect();
+        let masks: Vec<[u64; 8]> = leaves.iter().map(|l| l.active).collect();
         let mut handle = std::ptr::null_mut();
-        let mut too_small = 0usize;
-        call("ParticlesToLevelSet", |message, length| unsafe {
-            ffi::vm_level_set_from_particles(
-                positions.as_ptr().cast(),
-                positions.len(),
-                particle_radius,
+        call("level set from leaves", |message, length| unsafe {
+            ffi::vm_level_set_from_leaves(
+                origins.as_ptr().cast(),
+                values.as_ptr(),
+                masks.as_ptr().cast(),
+                leaves.len(),
                 voxel_size,
                 half_width_voxels,
                 &mut handle,
-                &mut too_small,
                 message,
                 length,
             )
         })?;
         let handle = NonNull::new(handle).ok_or(OpenVdbError {
-            operation: "ParticlesToLevelSet",
+            operation: "level set from leaves",
             status: Status::Other,
             message: "no grid returned".into(),
         })?;
-        Ok((Self { handle, voxel_size }, too_small))
+        Ok(Self { handle, voxel_size })
     }
 
     /// Voxel edge length, m.
@@ -231,12 +235,15 @@ impl LevelSet {
         self.voxel_size
     }
 
-    /// Runs `iterations` passes of `operation` with a kernel of `width` voxels.
-    pub fn filter(&mut self, operation: FilterOperation, width: u32, iterations: u32) -> Result<(), OpenVdbError> {
+    /// Runs `iterations` passes of `operation` with a kernel of `width` voxels, then moves the
+    /// surface inward by `erosion` (m; negative: outward): a shift of the signed distance the passes
+    /// leave, exact while it is one, then `LevelSetTracker::track` (dilate by a voxel, renormalise,
+    /// trim) once per voxel moved, which restores the band on the side the surface moved away from.
+    pub fn filter(&mut self, operation: FilterOperation, width: u32, iterations: u32, erosion: f64) -> Result<(), OpenVdbError> {
         let width = c_int::try_from(width.max(1)).unwrap_or(c_int::MAX);
         let iterations = c_int::try_from(iterations).unwrap_or(c_int::MAX);
         call("LevelSetFilter", |message, length| unsafe {
-            ffi::vm_level_set_filter(self.handle.as_ptr(), operation.code(), width, iterations, message, length)
+            ffi::vm_level_set_filter(self.handle.as_ptr(), operation.code(), width, iterations, erosion, message, length)
         })
     }
 
@@ -248,13 +255,6 @@ impl LevelSet {
             ffi::vm_level_set_sample(self.handle.as_ptr(), points.as_ptr().cast(), points.len(), out.as_mut_ptr(), message, length)
         })?;
         Ok(out)
-    }
-
-    /// Moves the surface by `distance` (m) along its normal: positive shrinks (erodes).
-    pub fn offset(&mut self, distance: f64) -> Result<(), OpenVdbError> {
-        call("LevelSetFilter::offset", |message, length| unsafe {
-            ffi::vm_level_set_offset(self.handle.as_ptr(), distance, message, length)
-        })
     }
 
     /// Number of voxels in the narrow band.
@@ -335,41 +335,63 @@ impl Drop for LevelSet {
 mod tests {
     use super::*;
 
-    /// A lattice block of n³ particles at `spacing`, starting at the origin.
-    fn block(n: usize, spacing: f32) -> Vec<[f32; 3]> {
-        let mut p = Vec::with_capacity(n * n * n);
-        for i in 0..n {
-            for j in 0..n {
-                for k in 0..n {
-                    p.push([i as f32 * spacing, j as f32 * spacing, k as f32 * spacing]);
+    /// The plane z = `height` (m) as a signed distance on the leaves of a 2 × 2 × 2 block of
+    /// leaves at the origin, active within `band` (m) of the plane.
+    fn plane_leaves(voxel: f64, height: f64, band: f64) -> Vec<([i32; 3], Box<[f32; 512]>, [u64; 8])> {
+        let mut leaves = Vec::new();
+        for lx in 0..2 {
+            for ly in 0..2 {
+                for lz in 0..2 {
+                    let origin = [8 * lx, 8 * ly, 8 * lz];
+                    let mut values = Box::new([0.0f32; 512]);
+                    let mut active = [0u64; 8];
+                    for n in 0..512usize {
+                        let z = f64::from(origin[2] + (n & 7) as i32) * voxel;
+                        let phi = z - height;
+                        values[n] = phi.clamp(-band, band) as f32;
+                        if phi.abs() < band {
+                            active[n / 64] |= 1 << (n % 64);
+                        }
+                    }
+                    leaves.push((origin, values, active));
                 }
             }
         }
-        p
+        leaves
+    }
+
+    fn buffers(leaves: &[([i32; 3], Box<[f32; 512]>, [u64; 8])]) -> Vec<LeafBuffer<'_>> {
+        leaves.iter().map(|(origin, values, active)| LeafBuffer { origin: *origin, values, active: *active }).collect()
     }
 
     #[test]
-    fn narrow_band_is_three_voxels_each_side_of_a_flat_face() {
-        // A 10-particle cube at 1 cm spacing, 5 mm voxels: the band across each face spans
-        // 2 × 3 voxels, so the band holds roughly 6 × (face area / voxel²) × 6 voxels.
-        let spacing = 0.01;
-        let (level_set, skipped) = LevelSet::from_particles(&block(10, spacing), 0.01, 0.005, 3.0).unwrap();
-        assert_eq!(skipped, 0);
-        let voxels = level_set.active_voxels().unwrap();
-        let face_voxels = (0.11f64 / 0.005).powi(2);
-        let expected = 6.0 * face_voxels * 6.0;
-        let ratio = voxels.len() as f64 / expected;
-        // Edges and corners add band voxels that the face estimate leaves out: within 35 %.
-        assert!((0.8..1.35).contains(&ratio), "{} voxels, face estimate {expected}", voxels.len());
+    fn leaves_become_the_grid_and_the_inside_is_negative() {
+        let voxel = 0.01;
+        let leaves = plane_leaves(voxel, 0.075, 0.03);
+        let level_set = LevelSet::from_leaves(&buffers(&leaves), voxel, 3.0).unwrap();
+        // Voxels with |z − 7.5 voxels| < 3: z = 5 … 10, six layers of 16 × 16.
+        assert_eq!(level_set.active_voxel_count(), 6 * 16 * 16);
+        let phi = level_set.sample(&[[0.05, 0.05, 0.08], [0.05, 0.05, 0.0], [0.05, 0.05, 0.15], [0.5, 0.5, -1.0]]).unwrap();
+        assert!((phi[0] - 0.005).abs() < 1e-6, "{phi:?}");
+        // Below the band the leaves' inactive values are −background; above, +background.
+        assert!((phi[1] + 0.03).abs() < 1e-6 && (phi[2] - 0.03).abs() < 1e-6, "{phi:?}");
+        // Far from every leaf: the background, positive (nothing encloses it).
+        assert!((phi[3] - 0.03).abs() < 1e-6, "{phi:?}");
     }
 
     #[test]
-    fn a_too_small_radius_is_reported_and_bad_arguments_are_errors() {
-        let (_, skipped) = LevelSet::from_particles(&block(3, 0.01), 0.001, 0.005, 3.0).unwrap();
-        assert_eq!(skipped, 27);
-        let err = LevelSet::from_particles(&block(2, 0.01), 0.01, 0.0, 3.0).err().unwrap();
+    fn bad_leaves_and_unwritable_paths_are_errors() {
+        let voxel = 0.01;
+        let leaves = plane_leaves(voxel, 0.075, 0.03);
+        let mut bad = buffers(&leaves);
+        bad[1].origin = [3, 0, 0];
+        let err = LevelSet::from_leaves(&bad, voxel, 3.0).err().unwrap();
         assert_eq!(err.status, Status::InvalidArgument);
-        let (mut level_set, _) = LevelSet::from_particles(&block(3, 0.01), 0.01, 0.005, 3.0).unwrap();
+        let mut twice = buffers(&leaves);
+        twice[1].origin = twice[0].origin;
+        assert_eq!(LevelSet::from_leaves(&twice, voxel, 3.0).err().unwrap().status, Status::InvalidArgument);
+        assert_eq!(LevelSet::from_leaves(&buffers(&leaves), 0.0, 3.0).err().unwrap().status, Status::InvalidArgument);
+        let mut level_set = LevelSet::from_leaves(&buffers(&leaves), voxel, 3.0).unwrap();
         let err = level_set.set_temperature(&[1.0], 20.0).unwrap_err();
         assert_eq!(err.status, Status::InvalidArgument);
         let err = level_set.write(Path::new("/nonexistent-dir/x.vdb")).unwrap_err();
