@@ -156,6 +156,61 @@ fn block_level_set_encloses_the_particles_volume() {
     assert!((mean - 1.0).abs() < 0.05 && within > 0.95, "mean {mean}, within {within}");
 }
 
+/// Signed distance to the box [min, max] (negative inside), m.
+fn box_distance(p: glam::DVec3, min: glam::DVec3, max: glam::DVec3) -> f64 {
+    let centre = 0.5 * (min + max);
+    let q = (p - centre).abs() - 0.5 * (max - min);
+    q.max(glam::DVec3::ZERO).length() + q.max_element().min(0.0)
+}
+
+/// Deviation of the stored φ from `exact` (m → voxels) over the band voxels `select` keeps whose
+/// exact distance is within `within` voxels of the zero crossing: (largest |error|, mean error).
+fn deviation(band: &Band, within: f64, exact: impl Fn(glam::DVec3) -> f64, select: impl Fn(glam::DVec3) -> bool) -> (f64, f64, usize) {
+    let dx = band.voxel_size;
+    let (mut worst, mut sum, mut count) = (0.0f64, 0.0f64, 0usize);
+    for (&[i, j, k], &phi) in &band.voxels {
+        let x = glam::DVec3::new(f64::from(i), f64::from(j), f64::from(k)) * dx;
+        let d = exact(x);
+        if d.abs() > within * dx || !select(x) {
+            continue;
+        }
+        let error = (f64::from(phi) - d) / dx;
+        worst = worst.max(error.abs());
+        sum += error;
+        count += 1;
+    }
+    (worst, sum / count.max(1) as f64, count)
+}
+
+#[test]
+fn block_level_set_is_the_signed_distance_to_the_sampled_box() {
+    // 12³ lattice particles at 1 cm fill the box [0, 12 cm]³ (each stands for a 1 cm cube), so the
+    // solid is that box and φ must be its signed distance. Over the faces, 1.5 spacings from the
+    // edges (which the union of spheres and the filter round), within 2 voxels of the surface: the
+    // union's bumps over the face lattice (0.29 spacing = 0.59 voxel from a sphere top to the hollow
+    // between four) are what the Gaussian pass leaves as the local error (measured 0.11 voxel),
+    // and the calibrated erosion makes the mean vanish (measured +0.008 voxel).
+    let tmp = TempDir::new("block-distance");
+    let spacing = 0.01;
+    run(
+        &scene_text(spacing, "{ box = { min = [0.0, 0.0, 0.0], max = [0.12, 0.12, 0.12] } }", "pattern = \"surface.####.vdb\"", 1),
+        &tmp.0,
+    );
+    let band = read_surface(&tmp.0.join("surface.0001.vdb"));
+    let (min, max) = (glam::DVec3::ZERO, glam::DVec3::splat(0.12));
+    let margin = 1.5 * spacing;
+    // Keep voxels whose nearest box point lies on a face, at least `margin` from its edges.
+    let on_face = |x: glam::DVec3| {
+        let inner = |v: f64| (margin..=0.12 - margin).contains(&v);
+        [x.x, x.y, x.z].iter().filter(|&&v| inner(v)).count() >= 2
+    };
+    let (worst, mean, count) = deviation(&band, 2.0, |x| box_distance(x, min, max), on_face);
+    println!("block: |φ − d_box| ≤ {worst:.3} voxel, mean {mean:+.3} voxel over {count} voxels");
+    assert!(count > 6 * 2 * 12 * 12, "{count}");
+    assert!(worst < 0.2, "{worst}");
+    assert!(mean.abs() < 0.03, "{mean}");
+}
+
 #[test]
 fn sphere_level_set_encloses_the_particles_volume() {
     let tmp = TempDir::new("sphere");
@@ -172,6 +227,86 @@ fn sphere_level_set_encloses_the_particles_volume() {
     let (mean, within, count) = band.gradient_norms(1.5, 0.1);
     println!("sphere |grad phi| mean {mean:.4}, {:.1} % within 0.1, {count} voxels", 100.0 * within);
     assert!((mean - 1.0).abs() < 0.05 && within > 0.95, "mean {mean}, within {within}");
+}
+
+#[test]
+fn sphere_level_set_is_the_signed_distance_to_the_sphere() {
+    // The lattice ball of radius 8 spacings (particles at (i + ½) × spacing inside it) against the
+    // sphere of the same volume, N × spacing³: the sampled solid is the sphere cut into lattice
+    // cubes, whose staircase stands up to about half a spacing (one voxel) off the sphere locally;
+    // the union of spheres and the Gaussian pass round it off: within 2 voxels of the surface every
+    // voxel within half a voxel of the sphere's distance (measured 0.36), the mean within 0.1 voxel
+    // (measured −0.066: the lattice ball's volume sits a little outside N × spacing³).
+    let tmp = TempDir::new("sphere-distance");
+    let spacing = 0.01;
+    let n = run(
+        &scene_text(spacing, "{ sphere = { center = [0.0, 0.0, 0.1], radius = 0.08 } }", "pattern = \"surface.####.vdb\"", 1),
+        &tmp.0,
+    );
+    let band = read_surface(&tmp.0.join("surface.0001.vdb"));
+    let radius = (3.0 * n as f64 * spacing.powi(3) / (4.0 * std::f64::consts::PI)).cbrt();
+    let centre = glam::DVec3::new(0.0, 0.0, 0.1);
+    let (worst, mean, count) = deviation(&band, 2.0, |x| x.distance(centre) - radius, |_| true);
+    println!("sphere (r {radius:.5} m): |φ − d_sphere| ≤ {worst:.3} voxel, mean {mean:+.3} voxel over {count} voxels");
+    assert!(count > 1000, "{count}");
+    assert!(worst < 0.5, "{worst}");
+    assert!(mean.abs() < 0.1, "{mean}");
+}
+
+#[test]
+fn the_level_set_is_clipped_at_the_ground() {
+    // A lattice block whose bottom layer sits a quarter spacing above the ground (where settled
+    // particles rest): the union of spheres reaches a quarter spacing under the ground, and the
+    // clip makes the melt's bottom face the ground's. Under the middle of the bottom face, the
+    // exact distance of the clipped solid is −z (above the ground, up to the block's middle) and
+    // |z| below it: within 0.1 voxel on the band, and the mesh has no vertex under the ground.
+    use viscomelt::export::vdb::{LevelSetBuilder, LevelSetSettings, clip::Colliders};
+    let spacing = 0.01f64;
+    let text = scene_text(spacing, "{ box = { min = [0.0, 0.0, 0.0], max = [0.1, 0.1, 0.1] } }", "pattern = \"surface.####.vdb\"", 1)
+        + "[[collider]]\nground = { height = 0.0 }\n";
+    let scene = common::scene(&text);
+    let settings = LevelSetSettings::for_scene(&scene).unwrap();
+    let voxel = settings.voxel_size;
+    let colliders = Colliders::for_scene(&scene).unwrap();
+    let mut positions = Vec::new();
+    for i in 0..10 {
+        for j in 0..10 {
+            for k in 0..10 {
+                let p = glam::DVec3::new(i as f64 + 0.5, j as f64 + 0.5, k as f64 + 0.25) * spacing;
+                positions.push(p.as_vec3());
+            }
+        }
+    }
+    let unclipped = LevelSetBuilder::new(settings.clone()).unwrap();
+    let clipped = LevelSetBuilder::new(settings).unwrap().with_colliders(colliders);
+    // Voxel centres from 2 voxels under the ground to 2 above (the band is 3 voxels each side).
+    let column: Vec<[f64; 3]> = (-2..=2).map(|k| [0.05, 0.05, f64::from(k) * voxel]).collect();
+    let below = unclipped.build(1, &positions, None).unwrap().sample(&column).unwrap();
+    // Without the clip the bottom face is a quarter spacing (half a voxel) under the ground.
+    assert!((f64::from(below[2]) + 0.5 * voxel).abs() < 0.15 * voxel, "{below:?}");
+    let level_set = clipped.build(1, &positions, None).unwrap();
+    let phi = level_set.sample(&column).unwrap();
+    for (p, &phi) in column.iter().zip(&phi) {
+        let exact = -p[2];
+        println!("z {:+.4} m: φ {phi:+.5} m, exact {exact:+.5} m", p[2]);
+        assert!((f64::from(phi) - exact).abs() < 0.1 * voxel, "at z = {}: {phi} vs {exact}", p[2]);
+    }
+    // Everywhere under the ground within the band, over the whole bottom face and beyond it: outside.
+    let mut under = Vec::new();
+    for i in -4..=24 {
+        for j in -4..=24 {
+            for k in 1..=2 {
+                under.push([f64::from(i) * voxel, f64::from(j) * voxel, -f64::from(k) * voxel]);
+            }
+        }
+    }
+    let phi_under = level_set.sample(&under).unwrap();
+    let worst = under.iter().zip(&phi_under).map(|(p, &phi)| f64::from(phi) + p[2]).fold(f64::INFINITY, f64::min);
+    assert!(worst > -0.1 * voxel, "φ + z under the ground down to {worst}");
+    let mesh = level_set.to_mesh(0.0).unwrap();
+    let lowest = mesh.points.iter().map(|p| f64::from(p[2])).fold(f64::INFINITY, f64::min);
+    println!("lowest mesh vertex z {lowest:+.6} m");
+    assert!(lowest > -0.01 * voxel, "{lowest}");
 }
 
 /// The `(table, field)` a scene's validation error names.
@@ -196,7 +331,7 @@ fn bad_level_set_settings_name_the_field() {
     assert_eq!(rejected_field(&vdb("pattern = \"../s.####.vdb\"")), (table.into(), "pattern".into()));
     assert_eq!(rejected_field(&vdb("pattern = \"s.####.exr\"")), (table.into(), "pattern".into()));
     assert_eq!(rejected_field(&vdb("voxel_size = -0.001")), (table.into(), "voxel_size".into()));
-    // 1 mm spheres on 5 mm voxels: OpenVDB would skip every particle.
+    // 1 mm spheres on 5 mm voxels: the grid cannot resolve them.
     assert_eq!(rejected_field(&vdb("particle_radius = 0.001")), (table.into(), "particle_radius".into()));
     assert_eq!(rejected_field(&vdb("filter_width = 0")), (table.into(), "filter_width".into()));
     let mesh = |value: &str| vdb("").replace("vdb = {  }", &format!("mesh = {value}"));

@@ -248,12 +248,13 @@ impl LevelSetBuilder {
         union_level_set(positions, &self.settings, self.erosion, &self.colliders).map_err(|source| VdbError::OpenVdb { frame, source })
     }
 
-    /// Steps 2 and 3: the `smoothing` passes of the filter, then the erosion.
+    /// Steps 2 and 3: the `smoothing` passes of the filter, then the erosion, then the clip at the
+    /// colliders once more ([`Colliders::clip`]).
     pub fn smooth(&self, frame: i64, level_set: &mut LevelSet) -> Result<(), VdbError> {
         let settings = &self.settings;
-        level_set
-            .filter(filter_operation(settings.filter), settings.filter_width, settings.smoothing, self.erosion)
-            .map_err(|source| VdbError::OpenVdb { frame, source })
+        let wrap = |source| VdbError::OpenVdb { frame, source };
+        level_set.filter(filter_operation(settings.filter), settings.filter_width, settings.smoothing, self.erosion).map_err(wrap)?;
+        self.colliders.clip(level_set, (HALF_WIDTH_VOXELS * settings.voxel_size) as f32).map_err(wrap)
     }
 
     /// Step 4, where `settings.temperature` asks for it: the temperature grid on the band's voxels.

@@ -260,9 +260,10 @@ impl Checker<'_> {
         if let Some(r) = spec.particle_radius {
             self.positive(table, "particle_radius", r)?;
         }
-        // OpenVDB's ParticlesToLevelSet skips spheres under 1.5 voxels.
+        // A sphere under 1.5 voxels covers a handful of voxels or none: the zero crossing would follow
+        // the voxels rather than the particles.
         if radius < 1.5 * voxel_size {
-            return Err(self.fail(table, "particle_radius", format!("{radius} m is under 1.5 voxels ({} m at voxel_size {voxel_size} m); OpenVDB would skip every particle", 1.5 * voxel_size)));
+            return Err(self.fail(table, "particle_radius", format!("{radius} m is under 1.5 voxels ({} m at voxel_size {voxel_size} m); the grid cannot resolve spheres that small", 1.5 * voxel_size)));
         }
         if !(1..=8).contains(&spec.filter_width) {
             return Err(self.fail(table, "filter_width", format!("must be 1 to 8 voxels, got {}", spec.filter_width)));

@@ -236,14 +236,27 @@ def test_melted_frame_mesh_is_closed_and_encloses_the_particles(melt_run, melt_s
     used = {i for face in faces for i in face}
     assert len(used) - edges + len(faces) == 2
     # Outward winding, and the volume above the ground within 12 % of the particles' N × spacing³. The level
-    # set is not clipped at colliders: its bottom lies a quarter spacing under the ground, as far below the
-    # bottom particles as a free face lies beyond the outer ones, so only the part above the ground is the
-    # melt. The erosion is calibrated on a lattice face; at frame 8 the pancake averages under two spacings
-    # in thickness and its spreading rim is one particle thin, where the surface loses a little volume
-    # between separating particles (measured −9.7 % with the DFSPH solver, −0.2 % with WCSPH).
+    # set is clipped at the ground, so that is all the mesh encloses. The erosion is calibrated on a lattice
+    # face; at frame 8 the pancake averages under two spacings in thickness and its spreading rim is one
+    # particle thin, where the surface loses a little volume between separating particles (measured −4.5 %
+    # with the DFSPH solver).
     reference = len(after["points"]) * spacing(melt_scene) ** 3
     ground = melt_scene["collider"][0]["ground"]["height"]
     assert volume_above(points, faces, ground) == pytest.approx(reference, rel=0.12)
+    assert volume_above(points, faces, ground - spacing(melt_scene)) == pytest.approx(volume_above(points, faces, ground), rel=1e-5)
+
+
+def test_surface_never_dips_below_the_ground(melt_run, melt_scene):
+    """The level set is clipped at colliders: in every frame no mesh vertex lies under the ground plane
+    (tolerance 1 % of a voxel, for volumeToMesh's float interpolation), while the bottom of the melt does
+    reach the ground (within half a voxel), so the clip is what holds it there."""
+    dx = 0.5 * spacing(melt_scene)
+    ground = melt_scene["collider"][0]["ground"]["height"]
+    stage = open_stage(melt_run / melt_scene["output"]["mesh"])
+    for f in frames(melt_scene):
+        points, _ = mesh_at(stage, f)
+        lowest = points[:, 2].min()
+        assert ground - 0.01 * dx <= lowest <= ground + 0.5 * dx, (f, lowest)
 
 
 def test_killed_run_leaves_readable_level_sets(viscomelt_bin, melt_scene, tmp_path):

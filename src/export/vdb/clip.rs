@@ -6,6 +6,11 @@
 //! φ ← max(φ, −ψ) with ψ the collider's signed distance (negative inside the collider's solid), so
 //! where the melt touches a collider its surface lies on the collider's surface.
 //!
+//! The difference is taken twice: while the band is rasterised (so the filter smooths the clipped
+//! shape), and once more on the finished level set ([`Colliders::clip`]), because the filter's and the
+//! erosion's renormalisation passes move values near the kink where the melt meets the collider
+//! (measured down to 1.3 % of a voxel under the ground on a slumping block without the second pass).
+//!
 //! Covered: ground planes (ψ = z − height), box containers (`inside = true`: the solid is
 //! everything outside the box, ψ = −(signed distance to the box)), solid boxes (`inside = false`,
 //! ψ = signed distance to the box), and mesh colliders (ψ = ± the distance to the nearest triangle,
@@ -120,6 +125,38 @@ impl Colliders {
     /// there; `None` where every collider is farther than `reach`.
     pub fn lower_bound(&self, p: Vec3, reach: f32) -> Option<f32> {
         self.solids.iter().filter_map(|solid| solid.signed_distance(p, reach)).map(|psi| -psi).reduce(f32::max)
+    }
+}
+
+impl Colliders {
+    /// φ ← max(φ, −ψ) on every leaf of `level_set` within the band of a collider, `half_width`
+    /// (m) the band's half width; leaves farther from every collider are not touched.
+    pub fn clip(&self, level_set: &mut viscomelt_openvdb::LevelSet, half_width: f32) -> Result<(), viscomelt_openvdb::OpenVdbError> {
+        use rayon::prelude::*;
+        if self.is_empty() {
+            return Ok(());
+        }
+        let voxel = level_set.voxel_size() as f32;
+        // A leaf's voxel centres lie within √3 × 3.5 voxels of its middle; ψ is 1-Lipschitz.
+        let leaf_reach = 3f32.sqrt() * 3.5 * voxel + half_width;
+        let origins = level_set.leaf_origins()?;
+        let near: Vec<([i32; 3], [f32; 512])> = origins
+            .par_iter()
+            .filter_map(|&origin| {
+                let corner = Vec3::new(origin[0] as f32, origin[1] as f32, origin[2] as f32);
+                self.lower_bound((corner + Vec3::splat(3.5)) * voxel, leaf_reach)?;
+                let mut bounds = [f32::NEG_INFINITY; 512];
+                for (n, bound) in bounds.iter_mut().enumerate() {
+                    let offset = Vec3::new((n >> 6) as f32, ((n >> 3) & 7) as f32, (n & 7) as f32);
+                    if let Some(b) = self.lower_bound((corner + offset) * voxel, half_width) {
+                        *bound = b;
+                    }
+                }
+                Some((origin, bounds))
+            })
+            .collect();
+        let (origins, bounds): (Vec<[i32; 3]>, Vec<[f32; 512]>) = near.into_iter().unzip();
+        level_set.raise(&origins, &bounds)
     }
 }
 

@@ -192,6 +192,11 @@ fn for_each_voxel_in_ball(origin: [i32; 3], centre: Vec3, radius: f32, mut f: im
     }
 }
 
+/// d_U of each voxel of a leaf, voxels.
+type LeafDistances = Box<[f32; LEAF_VOXELS]>;
+/// The empty ball of each voxel of a leaf (centre xyz, radius w; voxel units).
+type LeafBalls = Box<[glam::Vec4; LEAF_VOXELS]>;
+
 /// A leaf taking part in the inside passes.
 struct WorkLeaf {
     origin: [i32; 3],
@@ -199,9 +204,9 @@ struct WorkLeaf {
     covered: [u64; 8],
     /// d_U per voxel, voxels: exact outside (+∞ beyond the reach), the best bound inside (−∞
     /// while unknown).
-    distance: Box<[f32; LEAF_VOXELS]>,
+    distance: LeafDistances,
     /// The empty ball (centre xyz, radius w; voxel units) the distance comes from, where finite.
-    ball: Box<[glam::Vec4; LEAF_VOXELS]>,
+    ball: LeafBalls,
 }
 
 #[inline]
@@ -422,7 +427,7 @@ fn bound_from_window(work: &mut [WorkLeaf], neighbours: &[[Option<u32>; 27]], ou
     let sources = padded_sources(margin);
     let steps = window(reach, edge);
     let adjacent: Vec<isize> = steps.iter().filter(|s| s.length < 1.8).map(|s| s.stride).collect();
-    let updates: Vec<Option<(Box<[f32; LEAF_VOXELS]>, Box<[glam::Vec4; LEAF_VOXELS]>)>> = work
+    let updates: Vec<Option<(LeafDistances, LeafBalls)>> = work
         .par_iter()
         .zip(neighbours)
         .map(|(w, around)| {
@@ -505,7 +510,7 @@ fn propagate_inside(work: &mut [WorkLeaf], neighbours: &[[Option<u32>; 27]], inn
         })
         .collect();
     loop {
-        let updated: Vec<Option<(Box<[f32; LEAF_VOXELS]>, Box<[glam::Vec4; LEAF_VOXELS]>, [u64; 8])>> = work
+        let updated: Vec<Option<(LeafDistances, LeafBalls, [u64; 8])>> = work
             .par_iter()
             .zip(neighbours)
             .map(|(w, around)| {

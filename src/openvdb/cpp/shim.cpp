@@ -218,6 +218,66 @@ int vm_level_set_active_voxels(const vm_level_set* level_set, int32_t* ijk, size
     });
 }
 
+size_t vm_level_set_leaf_count(const vm_level_set* level_set) {
+    return level_set == nullptr ? 0 : static_cast<size_t>(level_set->surface->tree().leafCount());
+}
+
+// Origins (index coordinates of voxel (0, 0, 0)) of the surface's leaves, in the tree's leaf order.
+int vm_level_set_leaf_origins(const vm_level_set* level_set, int32_t* xyz, size_t capacity, char* message,
+                              size_t message_length) {
+    return guarded(message, message_length, [&] {
+        if (level_set == nullptr || capacity < vm_level_set_leaf_count(level_set)) {
+            set_message(message, message_length, "leaf origin buffer too small");
+            return VM_INVALID_ARGUMENT;
+        }
+        size_t n = 0;
+        for (auto it = level_set->surface->tree().cbeginLeaf(); it; ++it) {
+            const openvdb::Coord c = it->origin();
+            xyz[3 * n] = c.x();
+            xyz[3 * n + 1] = c.y();
+            xyz[3 * n + 2] = c.z();
+            ++n;
+        }
+        return VM_OK;
+    });
+}
+
+// phi <- max(phi, bound) on the leaves at `origins` (existing leaves of the surface), with 512 bounds per
+// leaf in OpenVDB's voxel order (-inf: no bound). A voxel whose value ends within the band is active, one
+// at or beyond it takes +-background and is inactive.
+int vm_level_set_raise(vm_level_set* level_set, const int32_t* origins, const float* bounds, size_t count,
+                       char* message, size_t message_length) {
+    return guarded(message, message_length, [&] {
+        if (level_set == nullptr || (count > 0 && (origins == nullptr || bounds == nullptr))) {
+            return VM_INVALID_ARGUMENT;
+        }
+        using Leaf = openvdb::FloatTree::LeafNodeType;
+        auto& tree = level_set->surface->tree();
+        const float width = tree.background();
+        for (size_t k = 0; k < count; ++k) {
+            Leaf* leaf = tree.probeLeaf(openvdb::Coord(origins[3 * k], origins[3 * k + 1], origins[3 * k + 2]));
+            if (leaf == nullptr) {
+                set_message(message, message_length, "vm_level_set_raise: no leaf at an origin");
+                return VM_INVALID_ARGUMENT;
+            }
+            float* values = leaf->buffer().data();
+            auto& mask = leaf->getValueMask();
+            const float* bound = bounds + Leaf::SIZE * k;
+            for (openvdb::Index n = 0; n < Leaf::SIZE; ++n) {
+                if (!(bound[n] > values[n])) continue;
+                if (std::abs(bound[n]) < width) {
+                    values[n] = bound[n];
+                    mask.setOn(n);
+                } else {
+                    values[n] = std::copysign(width, bound[n]);
+                    mask.setOff(n);
+                }
+            }
+        }
+        return VM_OK;
+    });
+}
+
 // Adds a `temperature` grid with the surface's transform and active topology, one value per active
 // voxel in the order of vm_level_set_active_voxels.
 int vm_level_set_set_temperature(vm_level_set* level_set, const float* values, size_t count, float background,

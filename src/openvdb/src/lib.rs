@@ -53,6 +53,22 @@ mod ffi {
             message: *mut c_char,
             message_length: usize,
         ) -> c_int;
+        pub fn vm_level_set_leaf_count(level_set: *const vm_level_set) -> usize;
+        pub fn vm_level_set_leaf_origins(
+            level_set: *const vm_level_set,
+            xyz: *mut i32,
+            capacity: usize,
+            message: *mut c_char,
+            message_length: usize,
+        ) -> c_int;
+        pub fn vm_level_set_raise(
+            level_set: *mut vm_level_set,
+            origins: *const i32,
+            bounds: *const f32,
+            count: usize,
+            message: *mut c_char,
+            message_length: usize,
+        ) -> c_int;
         pub fn vm_level_set_active_voxel_count(level_set: *const vm_level_set) -> usize;
         pub fn vm_level_set_active_voxels(
             level_set: *const vm_level_set,
@@ -255,6 +271,30 @@ impl LevelSet {
             ffi::vm_level_set_sample(self.handle.as_ptr(), points.as_ptr().cast(), points.len(), out.as_mut_ptr(), message, length)
         })?;
         Ok(out)
+    }
+
+    /// Origins (index coordinates of voxel (0, 0, 0), multiples of 8) of the surface's leaves of 8³
+    /// voxels, in the tree's order.
+    pub fn leaf_origins(&self) -> Result<Vec<[i32; 3]>, OpenVdbError> {
+        let mut origins = vec![[0i32; 3]; unsafe { ffi::vm_level_set_leaf_count(self.handle.as_ptr()) }];
+        call("leaf origins", |message, length| unsafe {
+            ffi::vm_level_set_leaf_origins(self.handle.as_ptr(), origins.as_mut_ptr().cast(), origins.len(), message, length)
+        })?;
+        Ok(origins)
+    }
+
+    /// φ ← max(φ, bound) on the leaves at `origins` (leaves of this level set, from
+    /// [`LevelSet::leaf_origins`]), with `bounds[n]` the bounds (m) of leaf `origins[n]` in the order of
+    /// [`LeafBuffer::values`] (−∞: none). A voxel left within the band is active; one raised to the
+    /// band's edge or beyond takes the background and is inactive.
+    pub fn raise(&mut self, origins: &[[i32; 3]], bounds: &[[f32; 512]]) -> Result<(), OpenVdbError> {
+        if origins.len() != bounds.len() {
+            return Err(OpenVdbError { operation: "raise", status: Status::InvalidArgument, message: "one bound array per leaf origin".into() });
+        }
+        let count = origins.len();
+        call("raise", |message, length| unsafe {
+            ffi::vm_level_set_raise(self.handle.as_ptr(), origins.as_ptr().cast(), bounds.as_ptr().cast(), count, message, length)
+        })
     }
 
     /// Number of voxels in the narrow band.
