@@ -204,6 +204,8 @@ pub struct BenchOptions {
     pub time: Option<f64>,
     /// Run the scale sweep ([`scale`]) instead of the scenes.
     pub scale: bool,
+    /// A splashsurf binary to run beside each level-set row ([`levelset::SPLASHSURF_ARGUMENTS`]).
+    pub splashsurf: Option<std::path::PathBuf>,
 }
 
 /// `uptime`'s three load averages, where /proc/loadavg can be read.
@@ -256,7 +258,7 @@ pub fn run_benchmarks(options: &BenchOptions) -> Result<BenchReport, Error> {
     #[cfg(feature = "openvdb")]
     for (name, particles, frames) in levelset::CASES {
         if wanted(name) {
-            report.level_sets.push(measure_level_set(name, particles, frames)?);
+            report.level_sets.push(measure_level_set(name, particles, frames, options.splashsurf.as_ref())?);
         }
     }
     report.load_average.extend(load_average());

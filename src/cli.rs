@@ -60,6 +60,10 @@ enum Command {
         /// (levelset_100k.ply, levelset_1m.ply), e.g. for splashsurf.
         #[arg(long, value_name = "DIR")]
         particles: Option<PathBuf>,
+        /// Run this splashsurf binary on the level-set rows' particles, alternating with ours, and
+        /// give the ratio (goal: ours no slower).
+        #[arg(long, value_name = "BINARY")]
+        splashsurf: Option<PathBuf>,
     },
     /// The reference suite (REFERENCES.md) at three or more resolutions, or with --stress the
     /// stiff and extreme suite: a table per case, a CSV, a Markdown report and a PNG plot of error
@@ -152,7 +156,7 @@ fn execute(cli: Cli) -> anyhow::Result<()> {
             run(&scene, &output, Some(bunny))
         }
         Command::Check { scene } => check(&scene),
-        Command::Bench { steps, only, json, time, scale, particles } => {
+        Command::Bench { steps, only, json, time, scale, particles, splashsurf } => {
             if let Some(dir) = &particles {
                 for (name, count, _) in crate::bench::levelset::CASES {
                     let path = dir.join(format!("{name}.ply"));
@@ -160,7 +164,7 @@ fn execute(cli: Cli) -> anyhow::Result<()> {
                         .with_context(|| format!("--particles: cannot write {}", path.display()))?;
                 }
             }
-            let report = crate::bench::run_benchmarks(&crate::bench::BenchOptions { steps, only, time, scale })?;
+            let report = crate::bench::run_benchmarks(&crate::bench::BenchOptions { steps, only, time, scale, splashsurf })?;
             if json {
                 println!("{}", serde_json::to_string_pretty(&report)?);
             } else {

@@ -1,8 +1,11 @@
 //! The level-set rows of `viscomelt bench`: one frame's `[output] vdb` and `[output] mesh` work on
-//! a fixed particle set, phase by phase, and the particle sets written out for splashsurf.
+//! a fixed particle set, phase by phase, and the particle sets written out for splashsurf. With a
+//! splashsurf binary ([`SPLASHSURF_ARGUMENTS`]), each row also runs splashsurf's reconstruction of the
+//! same particles, alternating with ours frame by frame, and gives the ratio against the goal of
+//! issue 12: ours no slower than splashsurf per frame.
 
 use std::io::Write;
-use std::path::Path;
+use std::path::{Path, PathBuf};
 use std::time::Instant;
 
 use serde::Serialize;
@@ -48,6 +51,58 @@ pub struct LevelSetBenchResult {
     pub memory: PeakMemory,
     /// Peak resident bytes per particle.
     pub bytes_per_particle: f64,
+    /// splashsurf on the same particles, run alternately with ours (with `--splashsurf` only).
+    pub splashsurf: Option<SplashsurfRun>,
+}
+
+/// splashsurf's arguments after `reconstruct INPUT`, for the particles at [`PARTICLE_SPACING`]: particle
+/// radius half the spacing, a marching-cubes cell of one radius (2.5 mm, our voxel), kernel support of
+/// two spacings (our SPH support), its default iso threshold, two threads, a binary VTK mesh out.
+pub const SPLASHSURF_ARGUMENTS: [&str; 6] = ["-r=0.0025", "-l=2.0", "-c=1.0", "-t=0.6", "-n=2", "-q"];
+
+/// The anchor of a level-set row: splashsurf's whole reconstruction (read the PLY, level set, marching
+/// cubes, write the mesh), as a child process.
+#[derive(Debug, Clone, Serialize)]
+pub struct SplashsurfRun {
+    /// The command line of one run.
+    pub command: String,
+    /// Runs (one after each of our frames).
+    pub runs: u32,
+    /// Mean wall time per run, ms.
+    pub wall_ms: f64,
+    /// Mean CPU time (user + system, all threads) per run, ms.
+    pub cpu_ms: f64,
+    /// Triangles of its mesh (from the VTK file's cell count).
+    pub triangles: Option<usize>,
+    /// Our total wall time per frame over splashsurf's (the goal: at most 1).
+    pub wall_ratio: f64,
+    /// The same for CPU time.
+    pub cpu_ratio: f64,
+}
+
+/// Runs `binary reconstruct input SPLASHSURF_ARGUMENTS -o output`; returns the command line, wall and
+/// CPU seconds (from the children's resource usage).
+fn run_splashsurf(binary: &Path, input: &Path, output: &Path) -> std::io::Result<(String, f64, f64)> {
+    let mut command = std::process::Command::new(binary);
+    command.arg("reconstruct").arg(input).args(SPLASHSURF_ARGUMENTS).arg("-o").arg(output);
+    let line = format!("{} reconstruct {} {} -o {}", binary.display(), input.display(), SPLASHSURF_ARGUMENTS.join(" "), output.display());
+    let cpu_before = process::children_cpu_seconds();
+    let started = Instant::now();
+    let status = command.stdout(std::process::Stdio::null()).status()?;
+    let wall = started.elapsed().as_secs_f64();
+    if !status.success() {
+        return Err(std::io::Error::other(format!("{line}: {status}")));
+    }
+    Ok((line, wall, process::children_cpu_seconds() - cpu_before))
+}
+
+/// The cell count of a legacy VTK file's `CELLS n size` line, where it can be read.
+fn vtk_cells(path: &Path) -> Option<usize> {
+    let bytes = std::fs::read(path).ok()?;
+    let at = bytes.windows(6).position(|w| w == b"CELLS ")?;
+    let rest = &bytes[at + 6..];
+    let end = rest.iter().position(|&b| b == b' ' || b == b'\n')?;
+    std::str::from_utf8(&rest[..end]).ok()?.parse().ok()
 }
 
 /// The phases of one frame's level-set work.
@@ -104,9 +159,10 @@ pub fn write_ply(path: &Path, points: &[glam::Vec3]) -> std::io::Result<()> {
 }
 
 /// Times the level-set outputs of one frame of the lattice ball of about `particles` particles,
-/// over `frames` frames, writing into a temporary directory that is removed after.
+/// over `frames` frames, writing into a temporary directory that is removed after; with `splashsurf`
+/// (its binary), runs its reconstruction of the same particles after each of our frames.
 #[cfg(feature = "openvdb")]
-pub fn measure_level_set(name: &str, particles: usize, frames: u32) -> Result<LevelSetBenchResult, Error> {
+pub fn measure_level_set(name: &str, particles: usize, frames: u32, splashsurf: Option<&PathBuf>) -> Result<LevelSetBenchResult, Error> {
     use crate::export::ExportError;
     use crate::export::vdb::{LevelSetBuilder, LevelSetSettings, VdbError, VdbSequenceWriter};
 
@@ -122,6 +178,16 @@ pub fn measure_level_set(name: &str, particles: usize, frames: u32) -> Result<Le
     let result = (|| -> Result<LevelSetBenchResult, VdbError> {
         let writer = VdbSequenceWriter::create(&dir, "surface.####.vdb")?;
         let frames = frames.max(1);
+        let io_error = |path: &Path| {
+            let path = path.to_path_buf();
+            move |source| VdbError::Io { path, source }
+        };
+        let ply = dir.join(format!("{name}.ply"));
+        if splashsurf.is_some() {
+            write_ply(&ply, &positions).map_err(io_error(&ply))?;
+        }
+        let mesh_file = dir.join(format!("{name}_splashsurf.vtk"));
+        let mut anchor: Option<(String, f64, f64)> = None;
         let (mut wall, mut cpu) = (Phases::default(), Phases::default());
         let (mut active_voxels, mut file_bytes, mut mesh_faces) = (0, 0, 0);
         let mut clock = (Instant::now(), process::cpu_seconds());
@@ -144,6 +210,13 @@ pub fn measure_level_set(name: &str, particles: usize, frames: u32) -> Result<Le
             file_bytes = std::fs::metadata(&path).map_err(|source| VdbError::Io { path: path.clone(), source })?.len();
             active_voxels = level_set.active_voxel_count();
             mesh_faces = mesh.quads.len() + mesh.triangles.len();
+            drop((mesh, level_set));
+            if let Some(binary) = splashsurf {
+                let (line, wall, cpu) = run_splashsurf(binary, &ply, &mesh_file).map_err(io_error(binary))?;
+                let sum = anchor.get_or_insert((line, 0.0, 0.0));
+                sum.1 += wall;
+                sum.2 += cpu;
+            }
         }
         let per_frame = |p: Phases| {
             let ms = |s: f64| 1000.0 * s / f64::from(frames);
@@ -156,6 +229,19 @@ pub fn measure_level_set(name: &str, particles: usize, frames: u32) -> Result<Le
             }
         };
         let memory = memory.finish();
+        let (wall_ms, cpu_ms) = (per_frame(wall), per_frame(cpu));
+        let splashsurf = anchor.map(|(command, wall, cpu)| {
+            let (wall, cpu) = (1000.0 * wall / f64::from(frames), 1000.0 * cpu / f64::from(frames));
+            SplashsurfRun {
+                command,
+                runs: frames,
+                wall_ms: wall,
+                cpu_ms: cpu,
+                triangles: vtk_cells(&mesh_file),
+                wall_ratio: wall_ms.total / wall,
+                cpu_ratio: cpu_ms.total / cpu,
+            }
+        });
         Ok(LevelSetBenchResult {
             name: name.to_owned(),
             particles: positions.len(),
@@ -164,12 +250,13 @@ pub fn measure_level_set(name: &str, particles: usize, frames: u32) -> Result<Le
             frames,
             active_voxels,
             calibration_ms,
-            wall_ms: per_frame(wall),
-            cpu_ms: per_frame(cpu),
+            wall_ms,
+            cpu_ms,
             file_bytes,
             mesh_faces,
             memory,
             bytes_per_particle: memory.bytes_per_particle(positions.len()),
+            splashsurf,
         })
     })();
     let _ = std::fs::remove_dir_all(&dir);
@@ -201,6 +288,22 @@ pub fn table(results: &[LevelSetBenchResult]) -> String {
             r.mesh_faces,
             r.bytes_per_particle
         ));
+    }
+    for r in results {
+        if let Some(s) = &r.splashsurf {
+            out.push_str(&format!(
+                "{:<14} splashsurf {} (ms wall (CPU), mean of {}, {} triangles): ours / splashsurf {:.2} wall, {:.2} CPU (goal <= 1)\n",
+                r.name,
+                pair(s.wall_ms, s.cpu_ms),
+                s.runs,
+                s.triangles.map_or("?".to_owned(), |t| t.to_string()),
+                s.wall_ratio,
+                s.cpu_ratio
+            ));
+        }
+    }
+    if let Some(s) = results.iter().find_map(|r| r.splashsurf.as_ref()) {
+        out.push_str(&format!("splashsurf command: {}\n", s.command));
     }
     out
 }

@@ -69,6 +69,20 @@ pub fn cpu_seconds() -> f64 {
     usage().map_or(0.0, |u| seconds(u.ru_utime) + seconds(u.ru_stime))
 }
 
+/// User + system CPU time of this process's waited-for children so far, s.
+pub fn children_cpu_seconds() -> f64 {
+    let mut usage = std::mem::MaybeUninit::<libc::rusage>::zeroed();
+    // SAFETY: getrusage writes a `rusage` into the pointer it is given and nothing else.
+    let status = unsafe { libc::getrusage(libc::RUSAGE_CHILDREN, usage.as_mut_ptr()) };
+    if status != 0 {
+        return 0.0;
+    }
+    // SAFETY: on success the struct is initialised (and it was zeroed before).
+    let u = unsafe { usage.assume_init() };
+    let seconds = |t: libc::timeval| t.tv_sec as f64 + 1e-6 * t.tv_usec as f64;
+    seconds(u.ru_utime) + seconds(u.ru_stime)
+}
+
 /// The current resident set, bytes (`/proc/self/statm`), `None` where it cannot be read.
 pub fn current_rss_bytes() -> Option<u64> {
     let statm = std::fs::read_to_string("/proc/self/statm").ok()?;
