@@ -309,6 +309,35 @@ fn the_level_set_is_clipped_at_the_ground() {
     assert!(lowest > -0.01 * voxel, "{lowest}");
 }
 
+#[test]
+fn the_level_set_does_not_depend_on_the_thread_count() {
+    // A lattice ball against the ground, clipped, filtered and eroded, built in rayon pools of 1 and 3
+    // threads: every active voxel and its value bit for bit the same (the rasteriser's passes are
+    // gathers over leaves; the .vdb files themselves carry a fresh UUID each, so values are compared).
+    use viscomelt::export::vdb::{LevelSetBuilder, LevelSetSettings, clip::Colliders};
+    let text = scene_text(0.01, "{ sphere = { center = [0.0, 0.0, 0.05], radius = 0.06 } }", "pattern = \"surface.####.vdb\"", 1)
+        + "[[collider]]\nground = { height = 0.0 }\n";
+    let scene = common::scene(&text);
+    let settings = LevelSetSettings::for_scene(&scene).unwrap();
+    let voxel = settings.voxel_size;
+    let positions = viscomelt::bench::lattice_ball(0.01, 0.06);
+    let positions: Vec<glam::Vec3> = positions.iter().map(|p| *p + glam::Vec3::new(0.0, 0.0, 0.05)).collect();
+    let build = |threads: usize| {
+        let pool = rayon::ThreadPoolBuilder::new().num_threads(threads).build().unwrap();
+        pool.install(|| {
+            let builder = LevelSetBuilder::new(settings.clone()).unwrap().with_colliders(Colliders::for_scene(&scene).unwrap());
+            let level_set = builder.build(1, &positions, None).unwrap();
+            let voxels = level_set.active_voxels().unwrap();
+            let centres: Vec<[f64; 3]> = voxels.iter().map(|v| v.map(|c| f64::from(c) * voxel)).collect();
+            let values: Vec<u32> = level_set.sample(&centres).unwrap().iter().map(|v| v.to_bits()).collect();
+            (builder.erosion().to_bits(), voxels, values)
+        })
+    };
+    let (one, three) = (build(1), build(3));
+    assert!(one.1.len() > 1000, "{}", one.1.len());
+    assert!(one == three, "1 and 3 threads differ");
+}
+
 /// The `(table, field)` a scene's validation error names.
 fn rejected_field(text: &str) -> (String, String) {
     match viscomelt::scene::from_toml_str(text, viscomelt::scene::SceneSource { file: Some("bad.toml".into()) }) {
