@@ -50,6 +50,20 @@ enum Command {
         /// Print JSON instead of a table.
         #[arg(long)]
         json: bool,
+        /// Simulated time of each comparison scene (dam breaks, demo) instead of its own, s.
+        #[arg(long)]
+        time: Option<f64>,
+        /// The scale sweep (cost per particle-step, 10k to 1M particles) instead of the scenes.
+        #[arg(long)]
+        scale: bool,
+        /// Also write the level-set benchmarks' particle sets into this directory as binary PLY
+        /// (levelset_100k.ply, levelset_1m.ply), e.g. for splashsurf.
+        #[arg(long, value_name = "DIR")]
+        particles: Option<PathBuf>,
+        /// Run this splashsurf binary on the level-set rows' particles, alternating with ours, and
+        /// give the ratio (goal: ours no slower).
+        #[arg(long, value_name = "BINARY")]
+        splashsurf: Option<PathBuf>,
     },
     /// Renders a contact sheet of a point cache on the CPU (PNG): the level-set surface where the
     /// stage names `.vdb` files, the particles otherwise, coloured by temperature; one panel per frame.
@@ -167,8 +181,15 @@ fn execute(cli: Cli) -> anyhow::Result<()> {
             run(&scene, &output, Some(bunny))
         }
         Command::Check { scene } => check(&scene),
-        Command::Bench { steps, only, json } => {
-            let report = crate::bench::run_benchmarks(steps, only.as_deref())?;
+        Command::Bench { steps, only, json, time, scale, particles, splashsurf } => {
+            if let Some(dir) = &particles {
+                for (name, count, _) in crate::bench::levelset::CASES {
+                    let path = dir.join(format!("{name}.ply"));
+                    crate::bench::levelset::write_ply(&path, &crate::bench::levelset::ball_of(count))
+                        .with_context(|| format!("--particles: cannot write {}", path.display()))?;
+                }
+            }
+            let report = crate::bench::run_benchmarks(&crate::bench::BenchOptions { steps, only, time, scale, splashsurf })?;
             if json {
                 println!("{}", serde_json::to_string_pretty(&report)?);
             } else {

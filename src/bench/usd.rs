@@ -58,7 +58,7 @@ print((t1 - t0) * 1e3, (t2 - t1) * 1e3)
 
 /// Writes the ball in both encodings under the system's temporary directory and measures them.
 pub fn run() -> Result<Vec<UsdBenchResult>, Error> {
-    let positions = super::lattice_ball(0.0021, 0.0625);
+    let positions = super::levelset::lattice_ball(0.0021, 0.0625);
     let n = positions.len();
     let dir = std::env::temp_dir().join(format!("viscomelt-bench-usd-{}", std::process::id()));
     let mut results = Vec::new();
