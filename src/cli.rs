@@ -28,6 +28,10 @@ enum Command {
         scene: PathBuf,
         #[command(flatten)]
         output: OutputFlags,
+        /// Continue from the newest checkpoint beside the cache ([output] checkpoint_every), or start
+        /// at frame 1 when there is none; the result is the same as one uninterrupted run.
+        #[arg(long)]
+        resume: bool,
     },
     /// Melts the bundled bunny (hot ears, cold body) into out/.
     Demo {
@@ -133,13 +137,13 @@ where
 
 fn execute(cli: Cli) -> anyhow::Result<()> {
     match cli.command {
-        Command::Run { scene, output } => {
+        Command::Run { scene, output, resume } => {
             let loaded = scene::from_toml_file(&scene).map_err(crate::Error::from)?;
-            run(&loaded, &output, None)
+            run(&loaded, &output, None, resume)
         }
         Command::Demo { output } => {
             let (scene, bunny) = crate::bench::demo_scene()?;
-            run(&scene, &output, Some(bunny))
+            run(&scene, &output, Some(bunny), false)
         }
         Command::Check { scene } => check(&scene),
         Command::Bench { steps, only, json } => {
@@ -197,8 +201,8 @@ fn validate(stress: bool, cases: Vec<crate::validate::Case>, out: &std::path::Pa
     Ok(())
 }
 
-fn run(scene: &Scene, flags: &OutputFlags, mesh: Option<crate::mesh::TriMesh>) -> anyhow::Result<()> {
-    let options = RunOptions { out_dir: flags.out.clone(), frames: flags.frames };
+fn run(scene: &Scene, flags: &OutputFlags, mesh: Option<crate::mesh::TriMesh>, resume: bool) -> anyhow::Result<()> {
+    let options = RunOptions { out_dir: flags.out.clone(), frames: flags.frames, resume };
     let frames = options.frames.unwrap_or(scene.scene.frames);
     let bar = if flags.quiet || flags.json {
         ProgressBar::hidden()
@@ -245,6 +249,7 @@ fn summary_json(summary: &RunSummary) -> serde_json::Value {
         "stages": summary.stages,
         "last_frame": summary.last_frame,
         "notes": summary.notes,
+        "resumed_from": summary.resumed_from,
     })
 }
 

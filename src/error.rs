@@ -16,6 +16,9 @@ pub enum Error {
     /// An output could not be written.
     #[error(transparent)]
     Export(#[from] crate::export::ExportError),
+    /// A checkpoint could not be written, read or matched to the scene.
+    #[error(transparent)]
+    Checkpoint(#[from] crate::sim::checkpoint::CheckpointError),
     /// The reference or stress suite could not run or write its report.
     #[error(transparent)]
     Validate(#[from] crate::validate::ValidateError),
@@ -27,7 +30,7 @@ impl Error {
         match self {
             Error::Scene(_) | Error::Mesh(_) => true,
             Error::Sim(e) => !matches!(e, crate::sim::SimError::Unstable { .. } | crate::sim::SimError::Threads { .. }),
-            Error::Export(_) => true,
+            Error::Export(_) | Error::Checkpoint(_) => true,
             Error::Validate(e) => matches!(e, crate::validate::ValidateError::Write { .. }),
         }
     }

@@ -21,6 +21,7 @@ pub mod mesh;
 pub mod sim;
 pub mod export;
 pub mod run;
+pub mod resume;
 pub mod validate;
 pub mod bench;
 pub mod cli;

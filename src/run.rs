@@ -6,6 +6,7 @@ use std::path::PathBuf;
 use std::time::Instant;
 
 use crate::Error;
+use crate::resume::CheckpointStore;
 use crate::export::{FrameExport, StageSettings, StatsWriter, UsdCacheWriter, requested_attributes};
 use crate::scene::Scene;
 use crate::sim::{FrameStats, Simulation, StageTimes};
@@ -17,6 +18,9 @@ pub struct RunOptions {
     pub out_dir: Option<PathBuf>,
     /// Frame count instead of `[scene] frames`.
     pub frames: Option<u32>,
+    /// Continue from the newest checkpoint beside the cache ([`crate::resume`]) instead of frame 1;
+    /// without one the run starts at frame 1.
+    pub resume: bool,
 }
 
 /// What a run did.
@@ -43,6 +47,8 @@ pub struct RunSummary {
     /// Whether the progress callback stopped the run before its last frame (every frame
     /// written so far stays readable).
     pub cancelled: bool,
+    /// The checkpoint frame a resumed run continued after.
+    pub resumed_from: Option<u32>,
 }
 
 /// Progress after each written frame.
@@ -111,18 +117,36 @@ pub fn run_scene_with_meshes(
     let started = Instant::now();
     let scene = with_options(scene, options);
     let mut simulation = Simulation::with_meshes(&scene, meshes)?;
-    let notes = setup_notes(&scene, &simulation);
+    let mut notes = setup_notes(&scene, &simulation);
+    let checkpoints = CheckpointStore::new(&scene, &mut simulation);
+    let restored = if options.resume { checkpoints.restore_newest(&mut simulation)? } else { None };
+    match &restored {
+        Some(r) => {
+            notes.push(format!("resumed after frame {} from {}", r.frame, r.path.display()));
+            notes.extend(r.skipped.iter().map(|s| format!("skipped {s}")));
+        }
+        None if options.resume => notes.push(format!("no checkpoint in {}: started at frame 1", checkpoints.dir().display())),
+        None => checkpoints.clear()?,
+    }
+    let kept_frames = restored.as_ref().map(|r| i64::from(r.frame));
     let attributes = requested_attributes(&scene);
     let usd_path = scene.output.dir.join(&scene.output.usd);
-    let mut writer = UsdCacheWriter::create(
-        &usd_path,
-        StageSettings { fps: scene.scene.fps, start_frame: 1, object_names: scene.objects.iter().map(|o| o.name.clone()).collect(), attributes },
-    )
+    let stage_settings =
+        StageSettings { fps: scene.scene.fps, start_frame: 1, object_names: scene.objects.iter().map(|o| o.name.clone()).collect(), attributes };
+    let mut writer = match kept_frames {
+        Some(last) => UsdCacheWriter::reopen(&usd_path, stage_settings, Some(last)),
+        None => UsdCacheWriter::create(&usd_path, stage_settings),
+    }
     .map_err(crate::export::ExportError::from)?;
     #[cfg(feature = "openvdb")]
-    let mut surfaces = crate::export::vdb::SurfaceExport::create(&scene, &mut writer)?;
+    let mut surfaces = crate::export::vdb::SurfaceExport::create(&scene, &mut writer, kept_frames)?;
+    #[cfg(feature = "openvdb")]
+    let level_set_temperature = surfaces.as_ref().is_some_and(|s| s.wants_temperature());
+    #[cfg(not(feature = "openvdb"))]
+    let level_set_temperature = false;
+    let gathered = crate::export::PointAttributes { temperature: attributes.temperature || level_set_temperature, ..attributes };
     let mut stats_writer = match &scene.output.stats {
-        Some(name) => Some(StatsWriter::create(&scene.output.dir.join(name))?),
+        Some(name) => Some(StatsWriter::open(&scene.output.dir.join(name), restored.as_ref().map(|r| r.frame))?),
         None => None,
     };
     let mut export = FrameExport::default();
@@ -131,11 +155,11 @@ pub fn run_scene_with_meshes(
     let mut export_times = StageTimes::default();
     let mut write_frame = |simulation: &Simulation, writer: &mut UsdCacheWriter| -> Result<(), Error> {
         let t = Instant::now();
-        export.gather(simulation, attributes);
+        export.gather(simulation, gathered);
         // The level set's files land before the stage that names them.
         #[cfg(feature = "openvdb")]
         let volume_file = match surfaces.as_mut() {
-            Some(surfaces) => surfaces.write_frame(simulation)?,
+            Some(surfaces) => surfaces.write_frame(i64::from(simulation.clock().frame), export.positions(), export.temperatures())?,
             None => None,
         };
         #[cfg(not(feature = "openvdb"))]
@@ -149,11 +173,21 @@ pub fn run_scene_with_meshes(
         export_times.add(crate::sim::Stage::Export, t.elapsed().as_secs_f64());
         Ok(())
     };
-    write_frame(&simulation, &mut writer)?;
-    let mut cancelled = progress(Progress { frame: 1, frames, stats: simulation.frame_stats() }).is_break();
+    let checkpoint_every = scene.output.checkpoint_every;
+    let mut cancelled = false;
+    if restored.is_none() {
+        write_frame(&simulation, &mut writer)?;
+        cancelled = progress(Progress { frame: 1, frames, stats: simulation.frame_stats() }).is_break();
+    }
     while !cancelled && !simulation.finished() {
         simulation.advance_frame()?;
         write_frame(&simulation, &mut writer)?;
+        // After every output of the frame has landed: a checkpoint vouches for the frames before it.
+        if let Some(every) = checkpoint_every
+            && (simulation.clock().frame % every == 0 || simulation.finished())
+        {
+            checkpoints.write(&mut simulation)?;
+        }
         cancelled = progress(Progress { frame: simulation.clock().frame, frames, stats: simulation.frame_stats() }).is_break();
     }
     let mut stages = *simulation.run_times();
@@ -169,5 +203,6 @@ pub fn run_scene_with_meshes(
         last_frame: simulation.frame_stats().clone(),
         notes,
         cancelled,
+        resumed_from: restored.map(|r| r.frame),
     })
 }

@@ -15,6 +15,12 @@ create_exception!(
     "The simulation could not be set up or became unstable (viscomelt::Error::Sim)."
 );
 create_exception!(viscomelt, ExportError, Error, "An output could not be written (viscomelt::Error::Export).");
+create_exception!(
+    viscomelt,
+    CheckpointError,
+    Error,
+    "A checkpoint could not be written, read or matched to the scene (viscomelt::Error::Checkpoint)."
+);
 
 pub fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {
     let py = m.py();
@@ -23,6 +29,7 @@ pub fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add("MeshError", py.get_type::<MeshError>())?;
     m.add("SimulationError", py.get_type::<SimulationError>())?;
     m.add("ExportError", py.get_type::<ExportError>())?;
+    m.add("CheckpointError", py.get_type::<CheckpointError>())?;
     Ok(())
 }
 
@@ -49,6 +56,7 @@ pub fn to_py(error: viscomelt::Error) -> PyErr {
         viscomelt::Error::Mesh(_) | viscomelt::Error::Sim(viscomelt::sim::SimError::Mesh(_)) => MeshError::new_err(text),
         viscomelt::Error::Sim(_) => SimulationError::new_err(text),
         viscomelt::Error::Export(_) => ExportError::new_err(text),
+        viscomelt::Error::Checkpoint(_) => CheckpointError::new_err(text),
         _ => Error::new_err(text),
     }
 }

@@ -38,6 +38,8 @@ pub struct RunSummary {
     stats: Py<PyDict>,
     /// Wall time per stage over the run, s; None for a stage the scene does not run.
     stages: Py<PyDict>,
+    /// The checkpoint frame a resumed run continued after (`resume=True`), or None.
+    resumed_from: Option<u32>,
 }
 
 #[pymethods]
@@ -56,9 +58,10 @@ impl RunSummary {
     }
 }
 
-/// Runs `scene` to its last frame, writing its outputs frame by frame.
+/// Runs `scene` to its last frame, writing its outputs frame by frame; with `resume`, from the newest
+/// checkpoint beside the cache (`[output] checkpoint_every`), as `viscomelt run --resume` does.
 #[pyfunction]
-#[pyo3(signature = (scene, *, out_dir=None, frames=None, meshes=None, progress=None))]
+#[pyo3(signature = (scene, *, out_dir=None, frames=None, meshes=None, progress=None, resume=false))]
 pub fn run(
     py: Python<'_>,
     scene: &Scene,
@@ -66,12 +69,13 @@ pub fn run(
     frames: Option<u32>,
     meshes: Option<&Bound<'_, PyDict>>,
     progress: Option<Py<PyAny>>,
+    resume: bool,
 ) -> PyResult<RunSummary> {
     if frames == Some(0) {
         return Err(crate::errors::SceneError::new_err("run(): frames must be at least 1"));
     }
     let meshes = convert::meshes_from_py(meshes, &scene.inner)?;
-    let options = RunOptions { out_dir, frames };
+    let options = RunOptions { out_dir, frames, resume };
     let scene = scene.inner.clone();
     let mut raised: Option<PyErr> = None;
     let result = py.detach(|| {
@@ -104,6 +108,7 @@ pub fn run(
         notes: summary.notes,
         stats: convert::stats_to_py(py, &summary.last_frame)?.unbind(),
         stages: convert::stages_to_py(py, &summary.stages)?.unbind(),
+        resumed_from: summary.resumed_from,
     })
 }
 

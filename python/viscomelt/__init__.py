@@ -17,6 +17,7 @@ from __future__ import annotations
 from collections.abc import Sequence
 
 from ._core import (
+    CheckpointError,
     Error,
     ExportError,
     MeshError,
@@ -31,6 +32,7 @@ from ._core import (
 from ._core import main as _core_main
 
 __all__ = [
+    "CheckpointError",
     "Error",
     "ExportError",
     "MeshError",

@@ -85,6 +85,16 @@ impl FrameExport {
         }
     }
 
+    /// Every object's positions, one after the other, in id order, m.
+    pub fn positions(&self) -> &[Vec3] {
+        &self.positions
+    }
+
+    /// The temperatures in the order of [`FrameExport::positions`], °C, when gathered.
+    pub fn temperatures(&self) -> Option<&[f32]> {
+        (!self.temperature.is_empty() || self.positions.is_empty()).then_some(&self.temperature)
+    }
+
     /// The gathered frame, one [`PointsFrame`] per object.
     pub fn objects(&self, width: f32) -> Vec<PointsFrame<'_>> {
         fn slice(v: &[f32], r: std::ops::Range<usize>) -> Option<&[f32]> {
@@ -125,7 +135,29 @@ pub struct StatsWriter {
 impl StatsWriter {
     /// Creates (truncates) `path`.
     pub fn create(path: &Path) -> Result<Self, ExportError> {
-        let file = std::fs::File::create(path).map_err(|source| ExportError::Stats { path: path.to_path_buf(), source })?;
+        Self::open(path, None)
+    }
+
+    /// Creates (truncates) `path`, or with `kept_frames = Some(n)` (a resumed run) keeps its first
+    /// `n` lines, frames 1 to n, and drops what follows (frames after the checkpoint, or a line
+    /// cut off mid-write), then appends.
+    pub fn open(path: &Path, kept_frames: Option<u32>) -> Result<Self, ExportError> {
+        let error = |source| ExportError::Stats { path: path.to_path_buf(), source };
+        let Some(kept) = kept_frames else {
+            let file = std::fs::File::create(path).map_err(error)?;
+            return Ok(Self { path: path.to_path_buf(), file });
+        };
+        let text = match std::fs::read_to_string(path) {
+            Ok(text) => text,
+            Err(e) if e.kind() == std::io::ErrorKind::NotFound => String::new(),
+            Err(e) => return Err(error(e)),
+        };
+        let lines: Vec<&str> = text.split_inclusive('\n').filter(|l| l.ends_with('\n')).take(kept as usize).collect();
+        if lines.len() < kept as usize {
+            return Err(error(std::io::Error::other(format!("holds {} complete lines, the checkpoint follows frame {kept}", lines.len()))));
+        }
+        usd::write_atomic(path, |w| w.write_all(lines.concat().as_bytes())).map_err(|e| error(std::io::Error::other(e.to_string())))?;
+        let file = std::fs::OpenOptions::new().append(true).open(path).map_err(error)?;
         Ok(Self { path: path.to_path_buf(), file })
     }
 

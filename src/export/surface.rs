@@ -50,6 +50,15 @@ impl MeshCacheWriter {
     /// Starts the stage at `path` (a `.usda` file name), removing clips of a previous run of the same
     /// name.
     pub fn create(path: &Path, fps: f64, start_frame: i64) -> Result<Self, UsdError> {
+        let writer = Self::create_layout(path, fps, start_frame)?;
+        write_atomic(&writer.path, |w| w.write_all(writer.render_stage(&[]).as_bytes()))?;
+        writer.remove_stale_clips(None)?;
+        writer.write_manifest()?;
+        Ok(writer)
+    }
+
+    /// Checks the name and fps and creates the directories; writes nothing.
+    fn create_layout(path: &Path, fps: f64, start_frame: i64) -> Result<Self, UsdError> {
         let invalid = |reason: String| UsdError::InvalidSettings { path: path.to_path_buf(), reason };
         let stem = path
             .file_name()
@@ -68,18 +77,57 @@ impl MeshCacheWriter {
         create_dir(&dir)?;
         let frames_dir = dir.join(format!("{stem}.frames"));
         create_dir(&frames_dir)?;
-        let writer = Self { path: path.to_path_buf(), frames_dir, stem, fps, start_frame, frames: Vec::new() };
-        write_atomic(&writer.path, |w| w.write_all(writer.render_stage(&[]).as_bytes()))?;
-        writer.remove_stale_clips()?;
-        write_atomic(&writer.frames_dir.join(format!("{}.manifest.usda", writer.stem)), |w| {
+        Ok(Self { path: path.to_path_buf(), frames_dir, stem, fps, start_frame, frames: Vec::new() })
+    }
+
+    fn write_manifest(&self) -> Result<(), UsdError> {
+        write_atomic(&self.frames_dir.join(format!("{}.manifest.usda", self.stem)), |w| {
             writeln!(w, "#usda 1.0\n(\n    doc = \"viscomelt clip manifest: the attributes the value clips hold\"\n)\n")?;
             writeln!(w, "over \"World\"\n{{\n    over \"surface\"\n    {{")?;
             for (type_name, name) in ATTRIBUTES {
                 writeln!(w, "        {type_name} {name}")?;
             }
             writeln!(w, "    }}\n}}")
-        })?;
+        })
+    }
+
+    /// Opens the stage at `path` as it is on disk (see [`super::UsdCacheWriter::reopen`]): the frames
+    /// are the clips present; with `keep_through = Some(last)` clips after `last` and temporary files
+    /// are removed (a resumed run), with `None` nothing is removed. Rewrites the manifest and the
+    /// stage to list those frames.
+    pub fn reopen(path: &Path, fps: f64, start_frame: i64, keep_through: Option<i64>) -> Result<Self, UsdError> {
+        let mut writer = Self::create_layout(path, fps, start_frame)?;
+        let prefix = format!("{}.", writer.stem);
+        let read_error = |error| UsdError::Io { path: writer.frames_dir.clone(), error };
+        let mut frames: Vec<i64> = Vec::new();
+        for entry in std::fs::read_dir(&writer.frames_dir).map_err(read_error)? {
+            let name = entry.map_err(read_error)?.file_name();
+            if let Some(frame) = name.to_str().and_then(|n| n.strip_prefix(&prefix)).and_then(|r| r.strip_suffix(".usda")).filter(|f| is_frame_number(f)).and_then(|f| f.parse().ok()) {
+                frames.push(frame);
+            }
+        }
+        frames.sort_unstable();
+        if let Some(last) = keep_through {
+            frames.retain(|&f| f <= last);
+        }
+        writer.frames = frames;
+        writer.write_manifest()?;
+        write_atomic(&writer.path, |w| w.write_all(writer.render_stage(&writer.frames).as_bytes()))?;
+        if let Some(last) = keep_through {
+            writer.remove_stale_clips(Some(last))?;
+        }
         Ok(writer)
+    }
+
+    /// The frames the stage lists.
+    pub fn frames(&self) -> &[i64] {
+        &self.frames
+    }
+
+    /// Writes frame `frame`'s clip only, leaving the stage as it is (for several processes writing
+    /// disjoint frames, one of which then lists them all with [`MeshCacheWriter::reopen`]).
+    pub fn write_clip(&self, frame: i64, mesh: &SurfaceMesh) -> Result<(), UsdError> {
+        self.render_clip(frame, mesh)
     }
 
     /// The stage's path.
@@ -95,7 +143,6 @@ impl MeshCacheWriter {
     /// Writes frame `frame` (after the previous one): its clip lands, then the stage is rewritten to
     /// list it. Non-finite points are refused before anything is written.
     pub fn write_frame(&mut self, frame: i64, mesh: &SurfaceMesh) -> Result<(), UsdError> {
-        let clip_path = self.frames_dir.join(self.clip_file_name(frame));
         if frame < self.start_frame || self.frames.last().is_some_and(|&last| frame <= last) {
             return Err(UsdError::FrameOrder {
                 path: self.path.clone(),
@@ -103,6 +150,17 @@ impl MeshCacheWriter {
                 reason: "frames must increase from the start frame".into(),
             });
         }
+        self.render_clip(frame, mesh)?;
+        let mut frames = self.frames.clone();
+        frames.push(frame);
+        write_atomic(&self.path, |w| w.write_all(self.render_stage(&frames).as_bytes()))?;
+        self.frames = frames;
+        Ok(())
+    }
+
+    /// Writes frame `frame`'s clip atomically, refusing non-finite points before writing anything.
+    fn render_clip(&self, frame: i64, mesh: &SurfaceMesh) -> Result<(), UsdError> {
+        let clip_path = self.frames_dir.join(self.clip_file_name(frame));
         let points: Vec<Vec3> = mesh.points.iter().map(|&p| Vec3::from_array(p)).collect();
         if let Some(index) = points.iter().position(|p| !p.is_finite()) {
             return Err(UsdError::NonFinite {
@@ -141,10 +199,6 @@ impl MeshCacheWriter {
             sample(w, "point3f[] points", frame, |w| write_vec3s(w, &points))?;
             writeln!(w, "    }}\n}}")
         })?;
-        let mut frames = self.frames.clone();
-        frames.push(frame);
-        write_atomic(&self.path, |w| w.write_all(self.render_stage(&frames).as_bytes()))?;
-        self.frames = frames;
         Ok(())
     }
 
@@ -152,14 +206,19 @@ impl MeshCacheWriter {
         format!("{}.{frame:04}.usda", self.stem)
     }
 
-    fn remove_stale_clips(&self) -> Result<(), UsdError> {
+    /// Removes clips (of frames after `keep_through`; all with `None`) and temporary files.
+    fn remove_stale_clips(&self, keep_through: Option<i64>) -> Result<(), UsdError> {
         let io_error = |path: PathBuf| move |error: io::Error| UsdError::Io { path, error };
         let prefix = format!("{}.", self.stem);
         let tmp_prefix = format!(".{}.", self.stem);
         for entry in std::fs::read_dir(&self.frames_dir).map_err(io_error(self.frames_dir.clone()))? {
             let entry = entry.map_err(io_error(self.frames_dir.clone()))?;
             let name = entry.file_name().to_string_lossy().into_owned();
-            let is_clip = name.strip_prefix(&prefix).and_then(|r| r.strip_suffix(".usda")).is_some_and(is_frame_number);
+            let is_clip = name
+                .strip_prefix(&prefix)
+                .and_then(|r| r.strip_suffix(".usda"))
+                .filter(|f| is_frame_number(f))
+                .is_some_and(|f| keep_through.is_none_or(|last| f.parse::<i64>().is_ok_and(|f| f > last)));
             if is_clip || (name.starts_with(&tmp_prefix) && name.ends_with(".tmp")) {
                 std::fs::remove_file(entry.path()).map_err(io_error(entry.path()))?;
             }

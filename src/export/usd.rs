@@ -325,6 +325,15 @@ impl UsdCacheWriter {
     /// of the same name, and writes the clip manifest. Errors name the directory or file that could not be
     /// created or written.
     pub fn create(path: &Path, settings: StageSettings) -> Result<Self, UsdError> {
+        let writer = Self::create_layout(path, settings)?;
+        writer.write_stage(&writer.frames)?;
+        writer.remove_stale_files(None)?;
+        write_atomic(&writer.manifest_path(), |w| writer.render_manifest(w))?;
+        Ok(writer)
+    }
+
+    /// Checks `path` and `settings` and creates the directories; writes nothing.
+    fn create_layout(path: &Path, settings: StageSettings) -> Result<Self, UsdError> {
         let invalid = |reason: String| UsdError::InvalidSettings {
             path: path.to_path_buf(),
             reason,
@@ -375,10 +384,67 @@ impl UsdCacheWriter {
             frames: Vec::new(),
             volume: None,
         };
-        writer.write_stage(&writer.frames)?;
-        writer.remove_stale_files()?;
-        write_atomic(&writer.manifest_path(), |w| writer.render_manifest(w))?;
         Ok(writer)
+    }
+
+    /// Opens the cache at `path` as it is on disk, to continue or relink it: the frames are the clip
+    /// layers present. With `keep_through = Some(last)` (a resumed run) frames `start_frame..=last`
+    /// must all be there, and later clips and temporary files are removed; with `None` every clip
+    /// present is kept and nothing is removed (other processes may be writing clips). Then the
+    /// manifest and the stage are rewritten, the stage listing exactly those frames. The settings
+    /// must be the ones the cache was written with.
+    pub fn reopen(path: &Path, settings: StageSettings, keep_through: Option<i64>) -> Result<Self, UsdError> {
+        let mut writer = Self::create_layout(path, settings)?;
+        let mut frames = writer.clips_on_disk()?;
+        if let Some(last) = keep_through {
+            frames.retain(|&f| f <= last);
+            if let Some(missing) = (writer.settings.start_frame..=last).find(|f| frames.binary_search(f).is_err()) {
+                return Err(UsdError::InvalidSettings {
+                    path: writer.path.clone(),
+                    reason: format!("cannot continue after frame {last}: the clip of frame {missing} ({}) is missing", writer.clip_path(missing).display()),
+                });
+            }
+        }
+        writer.frames = frames;
+        write_atomic(&writer.manifest_path(), |w| writer.render_manifest(w))?;
+        writer.write_stage(&writer.frames)?;
+        if keep_through.is_some() {
+            writer.remove_stale_files(keep_through)?;
+        }
+        Ok(writer)
+    }
+
+    /// The frames whose clip layers are in the frames directory, increasing.
+    fn clips_on_disk(&self) -> Result<Vec<i64>, UsdError> {
+        let read_error = |error| UsdError::Io { path: self.frames_dir.clone(), error };
+        let prefix = format!("{}.", self.stem);
+        let mut frames = Vec::new();
+        for entry in fs::read_dir(&self.frames_dir).map_err(read_error)? {
+            let name = entry.map_err(read_error)?.file_name();
+            if let Some(frame) = name.to_str().and_then(|n| n.strip_prefix(&prefix)).and_then(|r| r.strip_suffix(".usda")).filter(|f| is_frame_number(f)).and_then(|f| f.parse().ok()) {
+                frames.push(frame);
+            }
+        }
+        frames.sort_unstable();
+        Ok(frames)
+    }
+
+    /// The frames the stage lists.
+    pub fn frames(&self) -> &[i64] {
+        &self.frames
+    }
+
+    /// [`UsdCacheWriter::declare_volume`] for a reopened cache whose frames already have `.vdb`
+    /// files: `files` are `(frame, path relative to the stage's directory)` of frames the stage
+    /// lists, each file complete on disk.
+    pub fn declare_volume_with_files(&mut self, fields: &[VolumeField], mut files: Vec<(i64, String)>) -> Result<(), UsdError> {
+        files.retain(|(frame, _)| self.frames.binary_search(frame).is_ok());
+        files.sort();
+        self.declare_volume(fields)?;
+        if let Some(volume) = self.volume.as_mut() {
+            volume.files = files;
+        }
+        self.write_stage(&self.frames)
     }
 
     /// Writes frame `frame`: one entry of `objects` per object, in `object_names` order.
@@ -611,9 +677,10 @@ impl UsdCacheWriter {
         Ok((lo, hi))
     }
 
-    /// Removes `<stem>.<frame>.usda` clips and `.<name>.tmp` files left by a previous run of the same
-    /// name (in the frames directory, and the stage's own temp file next to it).
-    fn remove_stale_files(&self) -> Result<(), UsdError> {
+    /// Removes `<stem>.<frame>.usda` clips (of frames after `keep_through`; all with `None`) and
+    /// `.<name>.tmp` files left by a previous run of the same name (in the frames directory, and the
+    /// stage's own temp file next to it).
+    fn remove_stale_files(&self, keep_through: Option<i64>) -> Result<(), UsdError> {
         let read_error = |error| UsdError::Io {
             path: self.frames_dir.clone(),
             error,
@@ -636,7 +703,8 @@ impl UsdCacheWriter {
             let is_clip = file_name
                 .strip_prefix(&clip_prefix)
                 .and_then(|rest| rest.strip_suffix(".usda"))
-                .is_some_and(is_frame_number);
+                .filter(|f| is_frame_number(f))
+                .is_some_and(|f| keep_through.is_none_or(|last| f.parse::<i64>().is_ok_and(|f| f > last)));
             let is_tmp = file_name.starts_with(&tmp_prefix) && file_name.ends_with(".tmp");
             if is_clip || is_tmp {
                 let path = entry.path();

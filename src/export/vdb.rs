@@ -325,25 +325,60 @@ impl VdbSequenceWriter {
     /// this pattern (its frames, which a shorter run would otherwise leave beside its own, and the
     /// temporary files of a killed run).
     pub fn create(dir: &Path, pattern: &str) -> Result<Self, VdbError> {
+        Self::open(dir, pattern, Some(None))
+    }
+
+    /// Files go to `dir/pattern`, beside the frames already there: with `keep_through = Some(last)`
+    /// (a resumed run) the frames after `last` and temporary files are removed, with `None` nothing
+    /// is (other processes may be writing frames of the sequence).
+    pub fn reopen(dir: &Path, pattern: &str, keep_through: Option<i64>) -> Result<Self, VdbError> {
+        Self::open(dir, pattern, keep_through.map(Some))
+    }
+
+    /// The frames of the sequence on disk, increasing.
+    pub fn frames_on_disk(&self) -> Result<Vec<i64>, VdbError> {
+        let (parent, prefix, suffix) = self.file_pattern();
+        let io_error = |source| VdbError::Io { path: parent.clone(), source };
+        let mut frames = Vec::new();
+        for entry in fs::read_dir(&parent).map_err(io_error)? {
+            let name = entry.map_err(io_error)?.file_name().to_string_lossy().into_owned();
+            if let Some(frame) = name.strip_prefix(&prefix).and_then(|r| r.strip_suffix(&suffix)).filter(|f| super::usd::is_frame_number(f)).and_then(|f| f.parse().ok()) {
+                frames.push(frame);
+            }
+        }
+        frames.sort_unstable();
+        Ok(frames)
+    }
+
+    /// The files' directory and the file name before and after the frame number.
+    fn file_pattern(&self) -> (PathBuf, String, String) {
+        let sample = self.path(0);
+        let parent = sample.parent().unwrap_or(&self.dir).to_path_buf();
+        let file_pattern = Path::new(&self.pattern).file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default();
+        let start = file_pattern.find('#').unwrap_or(file_pattern.len());
+        let run = file_pattern[start..].chars().take_while(|&c| c == '#').count();
+        (parent, file_pattern[..start].to_owned(), file_pattern[start + run..].to_owned())
+    }
+
+    /// `remove`: `None` keeps every file, `Some(None)` removes every frame, `Some(Some(last))` the
+    /// frames after `last` (temporary files go whenever something is removed).
+    fn open(dir: &Path, pattern: &str, remove: Option<Option<i64>>) -> Result<Self, VdbError> {
         let writer = Self { dir: dir.to_path_buf(), pattern: pattern.to_owned() };
-        let sample = writer.path(0);
-        let parent = sample.parent().unwrap_or(dir).to_path_buf();
+        let (parent, _, _) = writer.file_pattern();
         let io_error = |path: &Path| {
             let path = path.to_path_buf();
             move |source| VdbError::Io { path, source }
         };
         fs::create_dir_all(&parent).map_err(io_error(&parent))?;
-        let file_pattern = Path::new(pattern).file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default();
-        let start = file_pattern.find('#').unwrap_or(file_pattern.len());
-        let run = file_pattern[start..].chars().take_while(|&c| c == '#').count();
-        let (prefix, suffix) = (&file_pattern[..start], &file_pattern[start + run..]);
-        let is_frame = |name: &str| {
-            name.strip_prefix(prefix).and_then(|rest| rest.strip_suffix(suffix)).is_some_and(super::usd::is_frame_number)
-        };
+        let Some(keep_through) = remove else { return Ok(writer) };
+        let (_, prefix, suffix) = writer.file_pattern();
+        let frame_of = |name: &str| name.strip_prefix(prefix.as_str()).and_then(|rest| rest.strip_suffix(suffix.as_str())).filter(|f| super::usd::is_frame_number(f)).map(str::to_owned);
+        let is_frame = |name: &str| frame_of(name).is_some();
+        let is_stale_frame = |name: &str| frame_of(name).is_some_and(|f| keep_through.is_none_or(|last| f.parse::<i64>().is_ok_and(|f| f > last)));
         for entry in fs::read_dir(&parent).map_err(io_error(&parent))? {
             let entry = entry.map_err(io_error(&parent))?;
             let name = entry.file_name().to_string_lossy().into_owned();
-            let stale = is_frame(&name) || name.strip_prefix('.').and_then(|n| n.strip_suffix(".tmp")).is_some_and(is_frame);
+            let stale = is_stale_frame(&name) || name.strip_prefix('.').and_then(|n| n.strip_suffix(".tmp")).is_some_and(is_frame);
             if stale && entry.file_type().is_ok_and(|t| t.is_file()) {
                 fs::remove_file(entry.path()).map_err(io_error(&entry.path()))?;
             }
@@ -370,7 +405,7 @@ impl VdbSequenceWriter {
             let _ = fs::remove_file(&tmp);
             return Err(VdbError::OpenVdb { frame, source });
         }
-        let landed = File::open(&tmp).and_then(|f| f.sync_all()).and_then(|()| fs::rename(&tmp, &path));
+        let landed = stamp_content_uuid(&tmp).and_then(|()| File::open(&tmp)).and_then(|f| f.sync_all()).and_then(|()| fs::rename(&tmp, &path));
         if let Err(source) = landed {
             let _ = fs::remove_file(&tmp);
             return Err(io_error(source));
@@ -383,6 +418,43 @@ impl VdbSequenceWriter {
         }
         Ok(path)
     }
+}
+
+/// Byte range of the file UUID in an OpenVDB file header: after the magic number (8 bytes), the file
+/// format version (4), the library version (2 × 4) and the grid-offsets flag (1), 36 ASCII characters.
+const UUID_BYTES: std::ops::Range<usize> = 21..57;
+
+/// Replaces the random UUID OpenVDB writes into every file header with one derived from the file's
+/// content, so that the same level set always gives the same bytes (a frame surfaced again, or by
+/// another process, is byte-identical to the run's). OpenVDB uses the UUID to tell files apart, and
+/// files of equal content may share it. The UUID is version 8 (RFC 9562, custom): four CRC-32s of the
+/// content with different seeds, 122 bits of it kept.
+fn stamp_content_uuid(path: &Path) -> std::io::Result<()> {
+    use std::io::{Read, Seek, SeekFrom, Write};
+    let mut file = fs::OpenOptions::new().read(true).write(true).open(path)?;
+    let mut bytes = Vec::new();
+    file.read_to_end(&mut bytes)?;
+    let uuid = bytes.get(UUID_BYTES).filter(|u| u.len() == 36 && u[8] == b'-' && u[13] == b'-' && u[18] == b'-' && u[23] == b'-');
+    if uuid.is_none() {
+        return Err(std::io::Error::other("OpenVDB wrote a header without a UUID where one was expected"));
+    }
+    let content: Vec<u8> = bytes[..UUID_BYTES.start].iter().chain(&bytes[UUID_BYTES.end..]).copied().collect();
+    let mut words = [0u32; 4];
+    for (seed, word) in words.iter_mut().enumerate() {
+        let mut hasher = crc32fast::Hasher::new_with_initial(0x9e37_79b9u32.wrapping_mul(seed as u32 + 1));
+        hasher.update(&content);
+        *word = hasher.finalize();
+    }
+    let mut raw = [0u8; 16];
+    for (chunk, word) in raw.chunks_exact_mut(4).zip(words) {
+        chunk.copy_from_slice(&word.to_be_bytes());
+    }
+    raw[6] = (raw[6] & 0x0f) | 0x80;
+    raw[8] = (raw[8] & 0x3f) | 0x80;
+    let hex: String = raw.iter().map(|b| format!("{b:02x}")).collect();
+    let text = format!("{}-{}-{}-{}-{}", &hex[0..8], &hex[8..12], &hex[12..16], &hex[16..20], &hex[20..32]);
+    file.seek(SeekFrom::Start(UUID_BYTES.start as u64))?;
+    file.write_all(text.as_bytes())
 }
 
 /// `.<file name>.tmp` beside `target`.
@@ -467,57 +539,88 @@ pub struct SurfaceExport {
 impl SurfaceExport {
     /// What `scene` asks for (`None` when it asks for neither `[output] vdb` nor `mesh`); declares
     /// the volume on `stage` when `.vdb` files are written.
-    pub fn create(scene: &Scene, stage: &mut super::UsdCacheWriter) -> Result<Option<Self>, super::ExportError> {
+    ///
+    /// With `kept_frames = Some(last)` (a resumed run) the outputs of frames up to `last` stay: the
+    /// `.vdb` files and mesh clips after it are removed and the stage's volume lists the ones kept.
+    pub fn create(scene: &Scene, stage: &mut super::UsdCacheWriter, kept_frames: Option<i64>) -> Result<Option<Self>, super::ExportError> {
         let Some(settings) = LevelSetSettings::for_scene(scene) else {
             return Ok(None);
         };
         let dir = &scene.output.dir;
+        let stage_dir = stage.path().parent().map(Path::to_path_buf).unwrap_or_default();
         let vdb = match &scene.output.vdb {
             Some(spec) => {
-                let writer = VdbSequenceWriter::create(dir, &spec.pattern)?;
-                let mut fields = vec![super::VolumeField::Surface];
-                if spec.temperature {
-                    fields.push(super::VolumeField::Temperature);
+                let writer = match kept_frames {
+                    Some(last) => VdbSequenceWriter::reopen(dir, &spec.pattern, Some(last))?,
+                    None => VdbSequenceWriter::create(dir, &spec.pattern)?,
+                };
+                let fields = volume_fields(spec);
+                if kept_frames.is_some() {
+                    let files = writer.frames_on_disk()?.into_iter().map(|f| (f, stage_link(&writer, &stage_dir, dir, f))).collect();
+                    stage.declare_volume_with_files(&fields, files)?;
+                } else {
+                    stage.declare_volume(&fields)?;
                 }
-                stage.declare_volume(&fields)?;
                 Some(writer)
             }
             None => None,
         };
         let mesh = match &scene.output.mesh {
-            Some(spec) => Some((super::surface::MeshCacheWriter::create(&dir.join(&spec.file), scene.scene.fps, 1)?, spec.adaptivity)),
+            Some(spec) => {
+                let path = dir.join(&spec.file);
+                let writer = match kept_frames {
+                    Some(last) => super::surface::MeshCacheWriter::reopen(&path, scene.scene.fps, 1, Some(last))?,
+                    None => super::surface::MeshCacheWriter::create(&path, scene.scene.fps, 1)?,
+                };
+                Some((writer, spec.adaptivity))
+            }
             None => None,
         };
-        let stage_dir = stage.path().parent().map(Path::to_path_buf).unwrap_or_default();
         Ok(Some(Self { builder: LevelSetBuilder::new(settings)?, vdb, mesh, stage_dir, vdb_dir: dir.clone() }))
     }
 
-    /// Builds the current frame's level set and writes its `.vdb` and mesh; returns the `.vdb` path
-    /// relative to the point cache's stage, for [`super::UsdCacheWriter::write_frame_with_volume`].
-    pub fn write_frame(&mut self, simulation: &crate::sim::Simulation) -> Result<Option<String>, super::ExportError> {
-        let frame = i64::from(simulation.clock().frame);
-        let particles = simulation.particles();
-        let temperatures: Option<Vec<f32>> = self.builder.settings().temperature.then(|| {
-            let uniform = simulation.settings().uniform_temperature as f32;
-            (0..particles.len()).map(|i| particles.temperature.get(i).map_or(uniform, |&t| t as f32)).collect()
-        });
-        let level_set = self.builder.build(frame, &particles.position, temperatures.as_deref())?;
+    /// Whether the level sets carry a temperature grid (then [`SurfaceExport::write_frame`] needs
+    /// the temperatures).
+    pub fn wants_temperature(&self) -> bool {
+        self.builder.settings().temperature
+    }
+
+    /// Builds frame `frame`'s level set of `positions` (every particle, in id order, m) and writes its
+    /// `.vdb` and mesh; `temperatures` (°C, the same order) feed the temperature grid. Returns the
+    /// `.vdb` path relative to the point cache's stage, for
+    /// [`super::UsdCacheWriter::write_frame_with_volume`]. The level set of the same arrays is the
+    /// same file whoever builds it: the run, or `viscomelt surface` from the cache.
+    pub fn write_frame(&mut self, frame: i64, positions: &[Vec3], temperatures: Option<&[f32]>) -> Result<Option<String>, super::ExportError> {
+        let level_set = self.builder.build(frame, positions, temperatures)?;
         let mut relative = None;
         if let Some(vdb) = &self.vdb {
-            let path = vdb.write(frame, &level_set)?;
-            // The stage sits in the output directory unless `[output] usd` names a subdirectory;
-            // then the file is named by its absolute path.
-            let from_stage = if self.stage_dir == self.vdb_dir {
-                vdb.relative_path(frame)
-            } else {
-                std::path::absolute(&path).unwrap_or(path).display().to_string()
-            };
-            relative = Some(from_stage);
+            vdb.write(frame, &level_set)?;
+            relative = Some(stage_link(vdb, &self.stage_dir, &self.vdb_dir, frame));
         }
         if let Some((writer, adaptivity)) = &mut self.mesh {
             let mesh = level_set.to_mesh(*adaptivity).map_err(|source| VdbError::OpenVdb { frame, source })?;
             writer.write_frame(frame, &mesh)?;
         }
         Ok(relative)
+    }
+}
+
+/// The fields of the `.vdb` files: `surface`, and `temperature` when asked for.
+pub fn volume_fields(spec: &VdbSpec) -> Vec<super::VolumeField> {
+    let mut fields = vec![super::VolumeField::Surface];
+    if spec.temperature {
+        fields.push(super::VolumeField::Temperature);
+    }
+    fields
+}
+
+/// How the point cache's stage (in `stage_dir`) names frame `frame`'s `.vdb` file written under
+/// `vdb_dir`: relative to the stage when the stage sits in that directory, else by its absolute path.
+pub fn stage_link(vdb: &VdbSequenceWriter, stage_dir: &Path, vdb_dir: &Path, frame: i64) -> String {
+    if stage_dir == vdb_dir {
+        vdb.relative_path(frame)
+    } else {
+        let path = vdb.path(frame);
+        std::path::absolute(&path).unwrap_or(path).display().to_string()
     }
 }

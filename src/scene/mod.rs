@@ -470,6 +470,9 @@ pub struct OutputSettings {
     pub mesh: Option<MeshSpec>,
     /// JSON-lines file of per-frame statistics inside `dir`.
     pub stats: Option<String>,
+    /// Write the solver state every this many frames (and at the last frame) beside the cache,
+    /// for `run --resume`.
+    pub checkpoint_every: Option<u32>,
 }
 
 impl Default for OutputSettings {
@@ -481,6 +484,7 @@ impl Default for OutputSettings {
             vdb: None,
             mesh: None,
             stats: None,
+            checkpoint_every: None,
         }
     }
 }

@@ -214,6 +214,9 @@ impl Scene {
                 format!("the solver writes text USD (.usda); got {:?} (the Python package writes .usdc through usd-core)", output.usd),
             ));
         }
+        if output.checkpoint_every == Some(0) {
+            return Err(check.fail("[output]", "checkpoint_every", "must be at least 1 frame (leave it out for no checkpoints)"));
+        }
         #[cfg(not(feature = "openvdb"))]
         {
             if output.vdb.is_some() {

@@ -2,6 +2,7 @@
 //! flows (DESIGN.md §3). [`Simulation::step`] reads as the algorithm; each stage is a function of
 //! its own module whose doc says what it reads, what it writes and which paper it follows.
 
+pub mod checkpoint;
 pub mod coincident;
 pub mod density;
 pub mod domain;

@@ -29,6 +29,7 @@ use super::implicit_heat;
 use super::implicit_viscosity::{self, SolveControl};
 use super::density;
 use super::coincident;
+use super::checkpoint::{CheckpointError, StateVisitor};
 
 /// Heat settings of a scene that solves the heat equation.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -1028,6 +1029,38 @@ impl Simulation {
         }
         times.add(Stage::Integrate, started.elapsed().as_secs_f64() - (solver_seconds(times) - solvers_before));
         Ok((dt, retries, landed))
+    }
+}
+
+impl Simulation {
+    /// The state a checkpoint carries ([`super::checkpoint`] lists what is left out and why): every
+    /// field that a later step reads before writing it. New state is one line here; a field left
+    /// out makes a resumed run differ from an uninterrupted one, which the resume test catches.
+    pub(super) fn visit_state<V: StateVisitor>(&mut self, state: &mut V) -> Result<(), CheckpointError> {
+        let (p, scratch, clock) = (&mut self.particles, &mut self.scratch, &mut self.clock);
+        state.particles("position", &mut p.position)?;
+        state.particles("velocity", &mut p.velocity)?;
+        state.particles("mass", &mut p.mass)?;
+        state.particles("temperature", &mut p.temperature)?;
+        state.particles("material", &mut p.material)?;
+        state.particles("object", &mut p.object)?;
+        state.particles("id", &mut p.id)?;
+        state.particles("rest_density", &mut self.rest_density)?;
+        state.particles("source_power_density", &mut self.source_power_density)?;
+        state.particles("held", &mut self.held)?;
+        state.particles("viscosity", &mut scratch.viscosity)?;
+        state.particles("viscous_acceleration", &mut scratch.viscous_acceleration)?;
+        state.value("time", &mut clock.time)?;
+        state.value("frame", &mut clock.frame)?;
+        state.value("steps", &mut clock.steps)?;
+        state.value("last_dt", &mut self.last_dt)?;
+        state.value("initial_thermal_energy", &mut self.initial_thermal_energy)?;
+        state.value("heat_in", &mut self.heat_in)?;
+        if V::LOADS {
+            self.neighbours_current = false;
+            self.frame_stats = self.measure_frame(FrameStats { frame: self.clock.frame, ..FrameStats::default() });
+        }
+        Ok(())
     }
 }
 
