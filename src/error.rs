@@ -19,6 +19,12 @@ pub enum Error {
     /// A checkpoint could not be written, read or matched to the scene.
     #[error(transparent)]
     Checkpoint(#[from] crate::sim::checkpoint::CheckpointError),
+    /// A point cache could not be read back.
+    #[error(transparent)]
+    Cache(#[from] crate::cache::CacheError),
+    /// A preview could not be rendered or written.
+    #[error(transparent)]
+    Preview(#[from] crate::preview::PreviewError),
     /// The reference or stress suite could not run or write its report.
     #[error(transparent)]
     Validate(#[from] crate::validate::ValidateError),
@@ -30,7 +36,7 @@ impl Error {
         match self {
             Error::Scene(_) | Error::Mesh(_) => true,
             Error::Sim(e) => !matches!(e, crate::sim::SimError::Unstable { .. } | crate::sim::SimError::Threads { .. }),
-            Error::Export(_) | Error::Checkpoint(_) => true,
+            Error::Export(_) | Error::Checkpoint(_) | Error::Cache(_) | Error::Preview(_) => true,
             Error::Validate(e) => matches!(e, crate::validate::ValidateError::Write { .. }),
         }
     }

@@ -114,7 +114,7 @@ impl CheckpointStore {
         let bytes = simulation.encode_checkpoint(&self.identity, self.setup);
         fs::create_dir_all(&self.dir).map_err(Self::io(&self.dir))?;
         let path = self.path(simulation.clock().frame);
-        crate::export::usd::write_atomic(&path, |w| w.write_all(&bytes)).map_err(|error| match error {
+        crate::export::usd::clips::write_atomic(&path, |w| w.write_all(&bytes)).map_err(|error| match error {
             crate::export::UsdError::Io { path, error } => CheckpointError::Io { path, source: error },
             other => CheckpointError::Io { path: path.clone(), source: std::io::Error::other(other.to_string()) },
         })?;

@@ -156,7 +156,7 @@ impl StatsWriter {
         if lines.len() < kept as usize {
             return Err(error(std::io::Error::other(format!("holds {} complete lines, the checkpoint follows frame {kept}", lines.len()))));
         }
-        usd::write_atomic(path, |w| w.write_all(lines.concat().as_bytes())).map_err(|e| error(std::io::Error::other(e.to_string())))?;
+        usd::clips::write_atomic(path, |w| w.write_all(lines.concat().as_bytes())).map_err(|e| error(std::io::Error::other(e.to_string())))?;
         let file = std::fs::OpenOptions::new().append(true).open(path).map_err(error)?;
         Ok(Self { path: path.to_path_buf(), file })
     }

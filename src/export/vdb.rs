@@ -554,13 +554,8 @@ impl SurfaceExport {
                     Some(last) => VdbSequenceWriter::reopen(dir, &spec.pattern, Some(last))?,
                     None => VdbSequenceWriter::create(dir, &spec.pattern)?,
                 };
-                let fields = volume_fields(spec);
-                if kept_frames.is_some() {
-                    let files = writer.frames_on_disk()?.into_iter().map(|f| (f, stage_link(&writer, &stage_dir, dir, f))).collect();
-                    stage.declare_volume_with_files(&fields, files)?;
-                } else {
-                    stage.declare_volume(&fields)?;
-                }
+                // After a reopen the stage keeps the samples of the frames kept.
+                stage.declare_volume(&volume_fields(spec), volume_padding(&settings))?;
                 Some(writer)
             }
             None => None,
@@ -612,6 +607,12 @@ pub fn volume_fields(spec: &VdbSpec) -> Vec<super::VolumeField> {
         fields.push(super::VolumeField::Temperature);
     }
     fields
+}
+
+/// How far the level set can reach past a particle centre, m: the particle radius plus the narrow
+/// band's half width (the padding of the volume's extent, [`super::UsdCacheWriter::declare_volume`]).
+pub fn volume_padding(settings: &LevelSetSettings) -> f32 {
+    (settings.particle_radius + HALF_WIDTH_VOXELS * settings.voxel_size) as f32
 }
 
 /// How the point cache's stage (in `stage_dir`) names frame `frame`'s `.vdb` file written under
