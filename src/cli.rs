@@ -32,7 +32,15 @@ enum Command {
         /// at frame 1 when there is none; the result is the same as one uninterrupted run.
         #[arg(long)]
         resume: bool,
+        /// Leave [output] vdb and mesh out, for `viscomelt surface` to make later.
+        #[arg(long)]
+        no_surface: bool,
     },
+    /// Level sets, temperature grids and the surface mesh of frames of a finished point cache: the
+    /// files and stage links the run's [output] vdb / mesh would have written. Several may run at once
+    /// on disjoint frame ranges.
+    #[cfg(feature = "openvdb")]
+    Surface(SurfaceArgs),
     /// Melts the bundled bunny (hot ears, cold body) into out/.
     Demo {
         #[command(flatten)]
@@ -158,14 +166,16 @@ where
 
 fn execute(cli: Cli) -> anyhow::Result<()> {
     match cli.command {
-        Command::Run { scene, output, resume } => {
+        Command::Run { scene, output, resume, no_surface } => {
             let loaded = scene::from_toml_file(&scene).map_err(crate::Error::from)?;
-            run(&loaded, &output, None, resume)
+            run(&loaded, &output, None, RunOptions { resume, no_surface, ..RunOptions::default() })
         }
         Command::Demo { output } => {
             let (scene, bunny) = crate::bench::demo_scene()?;
-            run(&scene, &output, Some(bunny), false)
+            run(&scene, &output, Some(bunny), RunOptions::default())
         }
+        #[cfg(feature = "openvdb")]
+        Command::Surface(args) => surface(args),
         Command::Check { scene } => check(&scene),
         Command::Bench { steps, only, json } => {
             let report = crate::bench::run_benchmarks(steps, only.as_deref())?;
@@ -242,8 +252,8 @@ fn validate(stress: bool, cases: Vec<crate::validate::Case>, out: &std::path::Pa
     Ok(())
 }
 
-fn run(scene: &Scene, flags: &OutputFlags, mesh: Option<crate::mesh::TriMesh>, resume: bool) -> anyhow::Result<()> {
-    let options = RunOptions { out_dir: flags.out.clone(), frames: flags.frames, resume };
+fn run(scene: &Scene, flags: &OutputFlags, mesh: Option<crate::mesh::TriMesh>, options: RunOptions) -> anyhow::Result<()> {
+    let options = RunOptions { out_dir: flags.out.clone(), frames: flags.frames, ..options };
     let frames = options.frames.unwrap_or(scene.scene.frames);
     let bar = if flags.quiet || flags.json {
         ProgressBar::hidden()
@@ -343,6 +353,122 @@ fn check(path: &std::path::Path) -> anyhow::Result<()> {
     println!("  memory estimate: {:.1} MiB", bytes as f64 / 1048576.0);
     for note in crate::run::setup_notes(&scene, &simulation) {
         println!("  note: {note}");
+    }
+    Ok(())
+}
+
+#[cfg(feature = "openvdb")]
+#[derive(Debug, clap::Args)]
+struct SurfaceArgs {
+    /// The point cache's stage (`viscomelt run` output, .usda or .usd).
+    cache: PathBuf,
+    /// Frames to surface, `A-B` or `A` (default: every frame of the cache).
+    #[arg(long, value_parser = parse_frame_range)]
+    frames: Option<(i64, i64)>,
+    /// Directory for the .vdb files and the mesh stage (default: beside the cache).
+    #[arg(long)]
+    out: Option<PathBuf>,
+    /// The scene the cache came from: [output] vdb and mesh, the spacing and the stage settings.
+    #[arg(long)]
+    scene: Option<PathBuf>,
+    /// Write level sets with this file pattern (one run of `#`), as [output] vdb.pattern.
+    #[arg(long)]
+    vdb: Option<String>,
+    /// [output] vdb.voxel_size, m.
+    #[arg(long)]
+    voxel_size: Option<f64>,
+    /// [output] vdb.particle_radius, m.
+    #[arg(long)]
+    particle_radius: Option<f64>,
+    /// [output] vdb.smoothing (passes).
+    #[arg(long)]
+    smoothing: Option<u32>,
+    /// [output] vdb.filter: mean, gaussian, median, mean_curvature or laplacian.
+    #[arg(long, value_parser = parse_filter)]
+    filter: Option<crate::scene::SmoothingFilter>,
+    /// [output] vdb.filter_width, voxels.
+    #[arg(long)]
+    filter_width: Option<u32>,
+    /// [output] vdb.temperature: add the temperature grid.
+    #[arg(long)]
+    temperature: bool,
+    /// Write the surface mesh stage with this file name, as [output] mesh.
+    #[arg(long)]
+    mesh: Option<String>,
+    /// [output] mesh adaptivity in [0, 1].
+    #[arg(long)]
+    adaptivity: Option<f64>,
+    /// No progress bar or summary.
+    #[arg(long, short)]
+    quiet: bool,
+    /// The summary as a JSON line on stdout.
+    #[arg(long)]
+    json: bool,
+}
+
+#[cfg(feature = "openvdb")]
+fn parse_frame_range(text: &str) -> Result<(i64, i64), String> {
+    let number = |s: &str| s.trim().parse::<i64>().map_err(|_| format!("{s:?} is not a frame number"));
+    let (first, last) = match text.split_once('-') {
+        Some((a, b)) => (number(a)?, number(b)?),
+        None => (number(text)?, number(text)?),
+    };
+    if last < first {
+        return Err(format!("the range {text:?} ends before it starts"));
+    }
+    Ok((first, last))
+}
+
+#[cfg(feature = "openvdb")]
+fn parse_filter(text: &str) -> Result<crate::scene::SmoothingFilter, String> {
+    serde_json::from_value(serde_json::Value::String(text.to_owned())).map_err(|e| e.to_string())
+}
+
+#[cfg(feature = "openvdb")]
+fn surface(args: SurfaceArgs) -> anyhow::Result<()> {
+    let scene = match &args.scene {
+        Some(path) => Some(scene::from_toml_file(path).map_err(crate::Error::from)?),
+        None => None,
+    };
+    let from_scene = |pick: fn(&Scene) -> Option<crate::scene::VdbSpec>| scene.as_ref().and_then(pick);
+    let vdb_flags = args.vdb.is_some() || args.voxel_size.is_some() || args.particle_radius.is_some() || args.smoothing.is_some() || args.filter.is_some() || args.filter_width.is_some() || args.temperature;
+    let vdb = vdb_flags.then(|| {
+        let mut spec = from_scene(|s| s.output.vdb.clone()).unwrap_or_default();
+        spec.pattern = args.vdb.clone().unwrap_or(spec.pattern);
+        spec.voxel_size = args.voxel_size.or(spec.voxel_size);
+        spec.particle_radius = args.particle_radius.or(spec.particle_radius);
+        spec.smoothing = args.smoothing.unwrap_or(spec.smoothing);
+        spec.filter = args.filter.unwrap_or(spec.filter);
+        spec.filter_width = args.filter_width.unwrap_or(spec.filter_width);
+        spec.temperature |= args.temperature;
+        spec
+    });
+    let mesh = (args.mesh.is_some() || args.adaptivity.is_some()).then(|| {
+        let mut spec = scene.as_ref().and_then(|s| s.output.mesh.clone()).unwrap_or_default();
+        spec.file = args.mesh.clone().unwrap_or(spec.file);
+        spec.adaptivity = args.adaptivity.unwrap_or(spec.adaptivity);
+        spec
+    });
+    let options = crate::surfacing::SurfaceOptions { cache: args.cache.clone(), frames: args.frames, out_dir: args.out.clone(), scene, vdb, mesh };
+    let bar = if args.quiet || args.json { ProgressBar::hidden() } else { ProgressBar::new(0) };
+    bar.set_style(ProgressStyle::with_template("{bar:30} frame {msg} {pos}/{len} [{elapsed_precise} < {eta_precise}]").expect("valid template"));
+    let summary = crate::surfacing::surface_cache(&options, &mut |frame, done, total| {
+        bar.set_length(total as u64);
+        bar.set_position(done as u64);
+        bar.set_message(frame.to_string());
+        std::ops::ControlFlow::Continue(())
+    })
+    .map_err(anyhow::Error::from)
+    .with_context(|| format!("{}: surfacing stopped; every frame surfaced so far is complete and linked", args.cache.display()))?;
+    bar.finish_and_clear();
+    let frames = match (summary.frames.first(), summary.frames.last()) {
+        (Some(a), Some(b)) => format!("frames {a}-{b}"),
+        _ => "no frames".to_owned(),
+    };
+    if args.json {
+        println!("{}", serde_json::json!({ "surface": { "frames": summary.frames, "vdb": summary.vdb_files, "mesh": summary.mesh_stage, "wall_seconds": summary.wall_seconds } }));
+    } else if !args.quiet {
+        println!("surfaced {frames} of {} in {:.1} s ({} .vdb files{})", args.cache.display(), summary.wall_seconds, summary.vdb_files.len(), summary.mesh_stage.as_ref().map(|m| format!(", mesh stage {}", m.display())).unwrap_or_default());
     }
     Ok(())
 }

@@ -19,6 +19,10 @@ pub enum Error {
     /// A checkpoint could not be written, read or matched to the scene.
     #[error(transparent)]
     Checkpoint(#[from] crate::sim::checkpoint::CheckpointError),
+    /// A `viscomelt surface` job could not run.
+    #[cfg(feature = "openvdb")]
+    #[error(transparent)]
+    Surfacing(#[from] crate::surfacing::SurfacingError),
     /// A point cache could not be read back.
     #[error(transparent)]
     Cache(#[from] crate::cache::CacheError),
@@ -37,6 +41,8 @@ impl Error {
             Error::Scene(_) | Error::Mesh(_) => true,
             Error::Sim(e) => !matches!(e, crate::sim::SimError::Unstable { .. } | crate::sim::SimError::Threads { .. }),
             Error::Export(_) | Error::Checkpoint(_) | Error::Cache(_) | Error::Preview(_) => true,
+            #[cfg(feature = "openvdb")]
+            Error::Surfacing(_) => true,
             Error::Validate(e) => matches!(e, crate::validate::ValidateError::Write { .. }),
         }
     }

@@ -25,6 +25,8 @@ pub mod cache;
 pub mod preview;
 pub mod run;
 pub mod resume;
+#[cfg(feature = "openvdb")]
+pub mod surfacing;
 pub mod validate;
 pub mod bench;
 pub mod cli;

@@ -21,6 +21,8 @@ pub struct RunOptions {
     /// Continue from the newest checkpoint beside the cache ([`crate::resume`]) instead of frame 1;
     /// without one the run starts at frame 1.
     pub resume: bool,
+    /// Leave `[output] vdb` and `mesh` out, to `viscomelt surface` ([`crate::surfacing`]) later.
+    pub no_surface: bool,
 }
 
 /// What a run did.
@@ -139,7 +141,7 @@ pub fn run_scene_with_meshes(
     }
     .map_err(crate::export::ExportError::from)?;
     #[cfg(feature = "openvdb")]
-    let mut surfaces = crate::export::vdb::SurfaceExport::create(&scene, &mut writer, kept_frames)?;
+    let mut surfaces = if options.no_surface { None } else { crate::export::vdb::SurfaceExport::create(&scene, &mut writer, kept_frames)? };
     #[cfg(feature = "openvdb")]
     let level_set_temperature = surfaces.as_ref().is_some_and(|s| s.wants_temperature());
     #[cfg(not(feature = "openvdb"))]

@@ -42,7 +42,7 @@ fn scene_text(spacing: f64, primitive: &str, vdb: &str, frames: u32) -> String {
 /// Runs `text` into `dir`; returns the particle count.
 fn run(text: &str, dir: &Path) -> usize {
     let scene = common::scene(text);
-    let options = RunOptions { out_dir: Some(dir.to_path_buf()), frames: None, resume: false };
+    let options = RunOptions { out_dir: Some(dir.to_path_buf()), frames: None, ..RunOptions::default() };
     run_scene(&scene, &options, &mut |_| ControlFlow::Continue(())).unwrap().particles
 }
 
@@ -243,7 +243,7 @@ fn an_unwritable_vdb_directory_is_an_error_naming_the_field() {
         "pattern = \"vdb/surface.####.vdb\"",
         1,
     ));
-    let options = RunOptions { out_dir: Some(tmp.0.clone()), frames: None, resume: false };
+    let options = RunOptions { out_dir: Some(tmp.0.clone()), frames: None, ..RunOptions::default() };
     let error = run_scene(&scene, &options, &mut |_| ControlFlow::Continue(())).expect_err("the run must fail");
     let message = error.to_string();
     assert!(message.contains("[output] field `vdb`") && message.contains("vdb"), "{message}");

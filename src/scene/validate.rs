@@ -229,6 +229,15 @@ impl Scene {
 }
 
 #[cfg(feature = "openvdb")]
+impl super::OutputSettings {
+    /// Checks `vdb` and `mesh` on their own, as `viscomelt surface` takes them (from a scene or from
+    /// flags) for a cache of `particle_spacing`; errors name `file`.
+    pub fn validate_surface_outputs(&self, particle_spacing: f64, file: &str) -> Result<(), SceneError> {
+        Checker { file }.surface_outputs(self, particle_spacing)
+    }
+}
+
+#[cfg(feature = "openvdb")]
 impl Checker<'_> {
     /// `[output] vdb` and `[output] mesh`.
     fn surface_outputs(&self, output: &super::OutputSettings, particle_spacing: f64) -> Result<(), SceneError> {

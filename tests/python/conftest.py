@@ -107,3 +107,33 @@ def block_cache(viscomelt_bin: Path, block_scene: dict, tmp_path_factory) -> Pat
     if not stage.is_file():
         pytest.fail(f"the run wrote no {stage}; files: {sorted(p.name for p in out.iterdir())}")
     return stage
+
+
+@pytest.fixture(scope="session")
+def melt_reference(viscomelt_bin: Path, tmp_path_factory) -> Path:
+    """One uninterrupted `viscomelt run tests/data/resume_melt.toml` (every output, checkpoints every 3
+    frames); the reference of the resume, surfacing and farm tests. Returns the output directory."""
+    out = tmp_path_factory.mktemp("melt_reference")
+    run_cli(viscomelt_bin, "run", DATA / "resume_melt.toml", "--out", out, "--quiet")
+    return out
+
+
+def output_files(root: Path) -> dict[str, bytes]:
+    """Every output file under `root` by relative path: checkpoints (a resumed run keeps other ones than
+    an uninterrupted run) and the surfacing lock file left out."""
+    return {
+        str(p.relative_to(root)): p.read_bytes()
+        for p in sorted(root.rglob("*"))
+        if p.is_file() and not p.parent.name.endswith(".checkpoints") and not p.name.endswith(".lock")
+    }
+
+
+def stats_without_wall_times(text: str) -> list[dict]:
+    """The statistics lines of a run with their wall times (which no two runs share) removed."""
+    import json
+
+    rows = [json.loads(line) for line in text.splitlines()]
+    for row in rows:
+        row.pop("wall_seconds")
+        row.pop("stages")
+    return rows

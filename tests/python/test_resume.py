@@ -18,32 +18,15 @@ from pathlib import Path
 
 import pytest
 
-from conftest import DATA, _tail, kill_after_frames, run_cli
+from conftest import DATA, _tail, kill_after_frames, output_files, run_cli, stats_without_wall_times
 
 SCENE = DATA / "resume_melt.toml"
 FRAMES = 12
 CHECKPOINT_EVERY = 3
 
 
-def tree(root: Path) -> dict[str, bytes]:
-    """Every file under `root` by relative path (checkpoints left out: a resumed run keeps other ones)."""
-    return {
-        str(p.relative_to(root)): p.read_bytes()
-        for p in sorted(root.rglob("*"))
-        if p.is_file() and "checkpoints" not in p.parts[-2]
-    }
-
-
-def stats_without_wall_times(text: str) -> list[dict]:
-    rows = [json.loads(line) for line in text.splitlines()]
-    for row in rows:
-        row.pop("wall_seconds")
-        row.pop("stages")
-    return rows
-
-
 def assert_same_outputs(reference: Path, resumed: Path) -> None:
-    ours, theirs = tree(reference), tree(resumed)
+    ours, theirs = output_files(reference), output_files(resumed)
     assert sorted(ours) == sorted(theirs)
     assert stats_without_wall_times(ours.pop("stats.jsonl").decode()) == stats_without_wall_times(theirs.pop("stats.jsonl").decode())
     differing = [name for name in ours if ours[name] != theirs[name]]
@@ -53,13 +36,11 @@ def assert_same_outputs(reference: Path, resumed: Path) -> None:
 
 
 @pytest.fixture(scope="module")
-def uninterrupted(viscomelt_bin: Path, tmp_path_factory) -> Path:
-    out = tmp_path_factory.mktemp("uninterrupted")
-    run_cli(viscomelt_bin, "run", SCENE, "--out", out, "--quiet")
-    checkpoints = sorted(p.name for p in (out / "melt.checkpoints").iterdir())
+def uninterrupted(melt_reference: Path) -> Path:
+    checkpoints = sorted(p.name for p in (melt_reference / "melt.checkpoints").iterdir())
     # The newest two of frames 3, 6, 9, 12 stay.
     assert checkpoints == ["melt.0009.ckpt", "melt.0012.ckpt"]
-    return out
+    return melt_reference
 
 
 def test_a_killed_run_resumes_to_byte_identical_outputs(viscomelt_bin: Path, uninterrupted: Path, tmp_path: Path) -> None:
@@ -88,7 +69,7 @@ def test_a_killed_run_resumes_to_byte_identical_outputs(viscomelt_bin: Path, uni
 
 def test_a_damaged_newest_checkpoint_is_skipped_for_the_one_before(viscomelt_bin: Path, uninterrupted: Path, tmp_path: Path) -> None:
     out = tmp_path / "out"
-    shutil.copytree(uninterrupted, out)
+    shutil.copyoutput_files(uninterrupted, out)
     newest = out / "melt.checkpoints" / "melt.0012.ckpt"
     data = bytearray(newest.read_bytes())
     data[len(data) // 2] ^= 0x40
@@ -102,12 +83,12 @@ def test_a_damaged_newest_checkpoint_is_skipped_for_the_one_before(viscomelt_bin
 
 def test_a_changed_scene_is_refused_naming_the_checkpoint_and_the_field(viscomelt_bin: Path, uninterrupted: Path, tmp_path: Path) -> None:
     out = tmp_path / "out"
-    shutil.copytree(uninterrupted, out)
+    shutil.copyoutput_files(uninterrupted, out)
     changed = tmp_path / "changed.toml"
     changed.write_text(SCENE.read_text().replace('preset = "paraffin_wax"', 'preset = "paraffin_wax"\njump_liquid = 100.0'))
-    before = tree(out)
+    before = output_files(out)
     proc = subprocess.run([str(viscomelt_bin), "run", str(changed), "--out", str(out), "--resume", "--quiet"], capture_output=True, text=True)
     assert proc.returncode == 2, _tail(proc.stderr)
     assert str(out / "melt.checkpoints" / "melt.0012.ckpt") in proc.stderr
     assert "material.0.jump_liquid: (unset) in the checkpoint, 100.0 in the scene" in proc.stderr, proc.stderr
-    assert tree(out) == before, "a refused resume must not touch the outputs"
+    assert output_files(out) == before, "a refused resume must not touch the outputs"

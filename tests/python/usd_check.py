@@ -131,3 +131,43 @@ def stage_metadata(path: str | Path | Usd.Stage) -> dict[str, object]:
         "hasAuthoredUpAxis": stage.HasAuthoredMetadata(UsdGeom.Tokens.upAxis),
     }
 
+
+
+def composed(path: str | Path) -> dict[str, object]:
+    """Everything the composed stage at `path` says, as plain values: stage metadata, and for every prim
+    its type, metadata and properties, each attribute's default and its value at every time sample
+    (value clips resolved), relationship targets. Asset paths are given relative to the stage's
+    directory, so two caches in different directories compare equal when they say the same."""
+    stage = open_stage(path)
+    root = str(Path(path).resolve().parent)
+
+    def plain(value):
+        if value is None:
+            return None
+        if hasattr(value, "resolvedPath") or type(value).__name__ == "AssetPath":
+            return value.path.replace(root, "<dir>")
+        if hasattr(value, "__len__") and not isinstance(value, str):
+            return np.asarray(value).tolist()
+        return value
+
+    out: dict[str, object] = {
+        "start": stage.GetStartTimeCode(),
+        "end": stage.GetEndTimeCode(),
+        "fps": stage.GetTimeCodesPerSecond(),
+        "up": UsdGeom.GetStageUpAxis(stage),
+        "default_prim": str(stage.GetDefaultPrim().GetPath()),
+    }
+    for prim in stage.Traverse():
+        entry: dict[str, object] = {"type": prim.GetTypeName(), "custom_data": dict(prim.GetCustomData())}
+        for attribute in prim.GetAttributes():
+            times = attribute.GetTimeSamples()
+            entry[attribute.GetName()] = {
+                "type": str(attribute.GetTypeName()),
+                "default": plain(attribute.Get()) if not times else None,
+                "samples": {t: plain(attribute.Get(t)) for t in times},
+                "interpolation": attribute.GetMetadata("interpolation"),
+            }
+        for relationship in prim.GetRelationships():
+            entry[relationship.GetName()] = [str(t) for t in relationship.GetTargets()]
+        out[str(prim.GetPath())] = entry
+    return out
