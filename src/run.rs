@@ -130,8 +130,44 @@ pub fn run_scene_with_meshes(
         None if options.resume => notes.push(format!("no checkpoint in {}: started at frame 1", checkpoints.dir().display())),
         None => checkpoints.clear()?,
     }
-    let kept_frames = restored.as_ref().map(|r| i64::from(r.frame));
-    let attributes = requested_attributes(&scene);
+    let usd_path = scene.output.dir.join(&scene.output.usd);
+    let frames = scene.scene.frames;
+    // A run resumed at its last frame has nothing left to write: its outputs stay as they are (a farm
+    // may run a finished task again; the level sets linked into its stage since must stay).
+    let (export_times, cancelled) = match &restored {
+        Some(_) if simulation.finished() => (StageTimes::default(), false),
+        _ => write_outputs(&scene, options, &mut simulation, restored.as_ref(), &checkpoints, progress)?,
+    };
+    let mut stages = *simulation.run_times();
+    stages.accumulate(&export_times);
+    Ok(RunSummary {
+        particles: simulation.particles().len(),
+        boundary_particles: simulation.boundary().len(),
+        frames,
+        steps: simulation.clock().steps,
+        wall_seconds: started.elapsed().as_secs_f64(),
+        stages,
+        usd_path,
+        last_frame: simulation.frame_stats().clone(),
+        notes,
+        cancelled,
+        resumed_from: restored.map(|r| r.frame),
+    })
+}
+
+/// Opens the outputs (fresh, or kept up to the restored checkpoint), writes frame 1 unless resumed,
+/// then advances and writes frame after frame, with checkpoints; returns the export wall times and
+/// whether `progress` cancelled the run.
+fn write_outputs(
+    scene: &Scene,
+    options: &RunOptions,
+    simulation: &mut Simulation,
+    restored: Option<&crate::resume::Restored>,
+    checkpoints: &CheckpointStore,
+    progress: &mut dyn FnMut(Progress<'_>) -> ControlFlow<()>,
+) -> Result<(StageTimes, bool), Error> {
+    let kept_frames = restored.map(|r| i64::from(r.frame));
+    let attributes = requested_attributes(scene);
     let usd_path = scene.output.dir.join(&scene.output.usd);
     let stage_settings =
         StageSettings { fps: scene.scene.fps, start_frame: 1, object_names: scene.objects.iter().map(|o| o.name.clone()).collect(), attributes };
@@ -140,15 +176,19 @@ pub fn run_scene_with_meshes(
         None => UsdCacheWriter::create(&usd_path, stage_settings),
     }
     .map_err(crate::export::ExportError::from)?;
+    if options.no_surface && kept_frames.is_some() {
+        // Level sets surfaced before the run was cut off stay linked.
+        writer.keep_volume().map_err(crate::export::ExportError::from)?;
+    }
     #[cfg(feature = "openvdb")]
-    let mut surfaces = if options.no_surface { None } else { crate::export::vdb::SurfaceExport::create(&scene, &mut writer, kept_frames)? };
+    let mut surfaces = if options.no_surface { None } else { crate::export::vdb::SurfaceExport::create(scene, &mut writer, kept_frames)? };
     #[cfg(feature = "openvdb")]
     let level_set_temperature = surfaces.as_ref().is_some_and(|s| s.wants_temperature());
     #[cfg(not(feature = "openvdb"))]
     let level_set_temperature = false;
     let gathered = crate::export::PointAttributes { temperature: attributes.temperature || level_set_temperature, ..attributes };
     let mut stats_writer = match &scene.output.stats {
-        Some(name) => Some(StatsWriter::open(&scene.output.dir.join(name), restored.as_ref().map(|r| r.frame))?),
+        Some(name) => Some(StatsWriter::open(&scene.output.dir.join(name), restored.map(|r| r.frame))?),
         None => None,
     };
     let mut export = FrameExport::default();
@@ -178,33 +218,19 @@ pub fn run_scene_with_meshes(
     let checkpoint_every = scene.output.checkpoint_every;
     let mut cancelled = false;
     if restored.is_none() {
-        write_frame(&simulation, &mut writer)?;
+        write_frame(simulation, &mut writer)?;
         cancelled = progress(Progress { frame: 1, frames, stats: simulation.frame_stats() }).is_break();
     }
     while !cancelled && !simulation.finished() {
         simulation.advance_frame()?;
-        write_frame(&simulation, &mut writer)?;
+        write_frame(simulation, &mut writer)?;
         // After every output of the frame has landed: a checkpoint vouches for the frames before it.
         if let Some(every) = checkpoint_every
             && (simulation.clock().frame % every == 0 || simulation.finished())
         {
-            checkpoints.write(&mut simulation)?;
+            checkpoints.write(simulation)?;
         }
         cancelled = progress(Progress { frame: simulation.clock().frame, frames, stats: simulation.frame_stats() }).is_break();
     }
-    let mut stages = *simulation.run_times();
-    stages.accumulate(&export_times);
-    Ok(RunSummary {
-        particles: simulation.particles().len(),
-        boundary_particles: simulation.boundary().len(),
-        frames,
-        steps: simulation.clock().steps,
-        wall_seconds: started.elapsed().as_secs_f64(),
-        stages,
-        usd_path,
-        last_frame: simulation.frame_stats().clone(),
-        notes,
-        cancelled,
-        resumed_from: restored.map(|r| r.frame),
-    })
+    Ok((export_times, cancelled))
 }

@@ -1,9 +1,10 @@
 //! Checkpoints resume bit for bit: for each scene below, a simulation restored from a checkpoint taken at
 //! a frame boundary and advanced further must hold exactly the state (every field a checkpoint carries,
-//! compared as its bytes) of the simulation that never stopped. The scenes cover the solver paths whose
+//! compared as its bytes) and report exactly the last frame's statistics (energies, heat balance, solver
+//! counts; not wall times) of the simulation that never stopped. The scenes cover the solver paths whose
 //! carried state differs: DFSPH after an impact (the divergence solve's previous dt), the rigid limit with
-//! implicit viscosity (its warm start), a Newtonian two-material melt (the viscosity set once at setup and
-//! only reordered since), heat sources (the per-particle source power sampled at the start positions),
+//! implicit viscosity (its warm start), a melt of two Newtonian materials (the viscosity set once at setup
+//! and only reordered since), heat sources (the per-particle source power sampled at the start positions),
 //! WCSPH with explicit heat, and held particles. Each runs past step 64, where the particles are
 //! reordered along the Morton curve. `tests/python/test_resume.py` does the same end to end with the CLI,
 //! a SIGKILL and every output file.
@@ -83,6 +84,7 @@ fn resumes_exactly(case: &Case, at: &[u32]) {
     }
     assert!(straight.clock().steps > 64, "{}: {} steps do not reach the first reordering", case.name, straight.clock().steps);
     let expected = straight.encode_checkpoint(&identity, setup);
+    let expected_stats = stats_without_wall_times(straight.frame_stats());
     for (bytes, &frame) in checkpoints.iter().zip(at) {
         let mut resumed = simulation(case);
         let path = std::path::Path::new("test.ckpt");
@@ -91,7 +93,17 @@ fn resumes_exactly(case: &Case, at: &[u32]) {
             resumed.advance_frame().unwrap();
         }
         assert!(resumed.encode_checkpoint(&identity, setup) == expected, "{}: resumed after frame {frame}, the end state differs", case.name);
+        assert_eq!(stats_without_wall_times(resumed.frame_stats()), expected_stats, "{}: resumed after frame {frame}, the last frame's statistics differ", case.name);
     }
+}
+
+/// A frame's statistics (energies, the heat balance, solver counts) without the wall times.
+fn stats_without_wall_times(stats: &viscomelt::sim::FrameStats) -> serde_json::Value {
+    let mut value = serde_json::to_value(stats).unwrap();
+    let table = value.as_object_mut().unwrap();
+    table.remove("wall_seconds");
+    table.remove("stages");
+    value
 }
 
 #[test]
@@ -127,13 +139,20 @@ fn a_half_frozen_block_resumes_exactly() {
 #[test]
 fn a_newtonian_melt_with_heat_sources_resumes_exactly() {
     let case = Case {
-        name: "Newtonian, heat lamp, held bottom",
+        name: "two Newtonian materials, heat lamp, held bottom",
         frames: 10,
         solver: "",
         material: "yield_stress = 0.0\nconsistency = 5.0",
         lift: 0.0,
         temperature: r#"{ gradient = { axis = "X", from = 40.0, to = 70.0 } }"#,
-        extra: "[thermal]\nambient = 20.0\nsurface_transfer = 10.0\ntime_scale = 50.0\n[[thermal.source]]\nregion = { box = { min = [0.0, 0.0, 0.03], max = [0.05, 0.05, 0.06] } }\npower_density = 2e6",
+        extra: concat!(
+            "[thermal]\nambient = 20.0\nsurface_transfer = 10.0\ntime_scale = 50.0\n",
+            "[[thermal.source]]\nregion = { box = { min = [0.0, 0.0, 0.03], max = [0.05, 0.05, 0.06] } }\npower_density = 2e6\n",
+            // A second, denser and more viscous Newtonian material beside the first: masses, rest densities
+            // and viscosities differ per particle.
+            "[[material]]\nname = \"syrup\"\npreset = \"paraffin_wax\"\nyield_stress = 0.0\nconsistency = 50.0\ndensity = 1100.0\n",
+            "[[object]]\nname = \"drop\"\nmaterial = \"syrup\"\nprimitive = { box = { min = [0.06, 0.0, 0.0], max = [0.09, 0.05, 0.04] } }\ntemperature = { uniform = 60.0 }\n",
+        ),
         hold_bottom: true,
     };
     resumes_exactly(&case, &[3, 7]);

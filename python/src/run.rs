@@ -59,9 +59,10 @@ impl RunSummary {
 }
 
 /// Runs `scene` to its last frame, writing its outputs frame by frame; with `resume`, from the newest
-/// checkpoint beside the cache (`[output] checkpoint_every`), as `viscomelt run --resume` does.
+/// checkpoint beside the cache (`[output] checkpoint_every`), as `viscomelt run --resume` does; with
+/// `surface=False` without the level sets and mesh, for `viscomelt.surface` (`--no-surface`).
 #[pyfunction]
-#[pyo3(signature = (scene, *, out_dir=None, frames=None, meshes=None, progress=None, resume=false))]
+#[pyo3(signature = (scene, *, out_dir=None, frames=None, meshes=None, progress=None, resume=false, surface=true))]
 pub fn run(
     py: Python<'_>,
     scene: &Scene,
@@ -70,12 +71,13 @@ pub fn run(
     meshes: Option<&Bound<'_, PyDict>>,
     progress: Option<Py<PyAny>>,
     resume: bool,
+    surface: bool,
 ) -> PyResult<RunSummary> {
     if frames == Some(0) {
         return Err(crate::errors::SceneError::new_err("run(): frames must be at least 1"));
     }
     let meshes = convert::meshes_from_py(meshes, &scene.inner)?;
-    let options = RunOptions { out_dir, frames, resume };
+    let options = RunOptions { out_dir, frames, resume, no_surface: !surface };
     let scene = scene.inner.clone();
     let mut raised: Option<PyErr> = None;
     let result = py.detach(|| {

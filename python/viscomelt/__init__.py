@@ -3,7 +3,10 @@
 The package is a thin layer over the Rust library (the ``viscomelt._core`` extension):
 
 - :class:`Scene` from TOML text, a file or a dict (the schema of ``scene.toml``),
-- :func:`run` runs a scene to its last frame and writes its caches,
+- :func:`run` runs a scene to its last frame and writes its caches (``resume=True`` continues from
+  its newest checkpoint),
+- :func:`surface` makes the level sets and surface mesh of frames of a finished cache,
+- :mod:`viscomelt.farm` runs wedges of a scene on a Dask cluster and writes OpenCue outlines,
 - :class:`Simulation` steps a scene frame by frame with zero-copy numpy views of its particles and
   hooks after every frame and substep,
 - :mod:`viscomelt.usd` writes ``.usdc`` caches through usd-core and reads ``UsdGeom.Mesh`` inputs,
@@ -28,6 +31,7 @@ from ._core import (
     SimulationError,
     __version__,
     run,
+    surface,
 )
 from ._core import main as _core_main
 
@@ -44,6 +48,7 @@ __all__ = [
     "__version__",
     "main",
     "run",
+    "surface",
 ]
 
 

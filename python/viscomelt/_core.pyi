@@ -24,6 +24,7 @@ __all__ = [
     "__version__",
     "main",
     "run",
+    "surface",
 ]
 
 # Vertices (V, 3), triangles (F, 3) int, and per-vertex temperatures (V,) °C or None.
@@ -146,5 +147,14 @@ def run(
     meshes: dict[str, _MeshArrays] | None = None,
     progress: Callable[[int, int, dict[str, Any]], bool | None] | None = None,
     resume: bool = False,
+    surface: bool = True,
 ) -> RunSummary: ...
+def surface(
+    cache: str | os.PathLike[str],
+    *,
+    scene: Scene | str | os.PathLike[str] | None = None,
+    frames: tuple[int, int] | None = None,
+    out_dir: str | os.PathLike[str] | None = None,
+    progress: Callable[[int, int, int], bool | None] | None = None,
+) -> list[int]: ...
 def main(argv: list[str]) -> int: ...

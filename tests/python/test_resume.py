@@ -69,7 +69,7 @@ def test_a_killed_run_resumes_to_byte_identical_outputs(viscomelt_bin: Path, uni
 
 def test_a_damaged_newest_checkpoint_is_skipped_for_the_one_before(viscomelt_bin: Path, uninterrupted: Path, tmp_path: Path) -> None:
     out = tmp_path / "out"
-    shutil.copyoutput_files(uninterrupted, out)
+    shutil.copytree(uninterrupted, out)
     newest = out / "melt.checkpoints" / "melt.0012.ckpt"
     data = bytearray(newest.read_bytes())
     data[len(data) // 2] ^= 0x40
@@ -83,7 +83,7 @@ def test_a_damaged_newest_checkpoint_is_skipped_for_the_one_before(viscomelt_bin
 
 def test_a_changed_scene_is_refused_naming_the_checkpoint_and_the_field(viscomelt_bin: Path, uninterrupted: Path, tmp_path: Path) -> None:
     out = tmp_path / "out"
-    shutil.copyoutput_files(uninterrupted, out)
+    shutil.copytree(uninterrupted, out)
     changed = tmp_path / "changed.toml"
     changed.write_text(SCENE.read_text().replace('preset = "paraffin_wax"', 'preset = "paraffin_wax"\njump_liquid = 100.0'))
     before = output_files(out)

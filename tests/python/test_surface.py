@@ -88,3 +88,17 @@ def test_a_frame_outside_the_cache_is_refused_naming_the_cache(viscomelt_bin: Pa
     proc = subprocess.run([str(viscomelt_bin), "surface", str(unsurfaced / "melt.usda"), "--scene", str(SCENE), "--frames", "10-14"], capture_output=True, text=True)
     assert proc.returncode == 2, _tail(proc.stderr)
     assert f"{unsurfaced / 'melt.usda'}: frame 13 is not in the cache (it has 12 frames, 1 to 12)" in proc.stderr, proc.stderr
+
+
+def test_a_resumed_run_keeps_the_level_sets_linked_before_it(viscomelt_bin: Path, melt_reference: Path, unsurfaced: Path, tmp_path: Path) -> None:
+    # Surface the whole cache, then resume the run from its checkpoint of frame 9 with --no-surface: the
+    # frames it keeps stay linked, the ones it writes again are not until surfaced again.
+    cache = copy_tree(unsurfaced, tmp_path / "cache")
+    run_cli(viscomelt_bin, "surface", cache / "melt.usda", "--scene", SCENE, "--quiet")
+    (cache / "melt.checkpoints" / "melt.0012.ckpt").unlink()
+    run_cli(viscomelt_bin, "run", SCENE, "--out", cache, "--resume", "--no-surface", "--quiet")
+    linked = composed(cache / "melt.usda")["/World/surface/surface"]["filePath"]["samples"]
+    assert sorted(linked) == [float(f) for f in range(1, 10)]
+    run_cli(viscomelt_bin, "surface", cache / "melt.usda", "--scene", SCENE, "--frames", "10-12", "--quiet")
+    for stage in ("melt.usda", "surface.usda"):
+        assert composed(cache / stage) == composed(melt_reference / stage), stage

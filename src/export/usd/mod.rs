@@ -254,9 +254,10 @@ pub struct UsdCacheWriter {
     frames: Vec<i64>,
     /// The `UsdVol.Volume` of the level-set sequence, when one is declared.
     volume: Option<VolumeSequence>,
-    /// The volume samples of the stage as it was on disk when [`UsdCacheWriter::reopen`]ed, for
-    /// [`UsdCacheWriter::declare_volume`] to carry over.
-    reopened_volume: Vec<VolumeSample>,
+    /// The volume's fields and samples in the stage as it was on disk when
+    /// [`UsdCacheWriter::reopen`]ed, for [`UsdCacheWriter::declare_volume`] or
+    /// [`UsdCacheWriter::keep_volume`] to carry over.
+    reopened_volume: (Vec<VolumeField>, Vec<VolumeSample>),
 }
 
 /// The level-set sequence referenced from the stage: a `UsdVol.Volume` at `/World/<prim_name>`
@@ -328,7 +329,7 @@ impl UsdCacheWriter {
             return Err(invalid("an object name is empty".into()));
         }
         let layout = ClipLayout::create(path)?;
-        Ok(Self { layout, prim_names: unique_identifiers(&settings.object_names), settings, frames: Vec::new(), volume: None, reopened_volume: Vec::new() })
+        Ok(Self { layout, prim_names: unique_identifiers(&settings.object_names), settings, frames: Vec::new(), volume: None, reopened_volume: (Vec::new(), Vec::new()) })
     }
 
     /// Opens the cache at `path` as it is on disk, to continue it or to link level sets into it;
@@ -364,6 +365,18 @@ impl UsdCacheWriter {
     /// The frames the stage lists.
     pub fn frames(&self) -> &[i64] {
         &self.frames
+    }
+
+    /// After [`UsdCacheWriter::reopen`], for a writer that declares no volume of its own (a run that
+    /// leaves its level sets to `viscomelt surface`): keeps the volume the stage had, with its samples of
+    /// the frames still listed, and rewrites the stage. Nothing changes when it had none.
+    pub fn keep_volume(&mut self) -> Result<(), UsdError> {
+        let (fields, _) = &self.reopened_volume;
+        if fields.is_empty() || self.volume.is_some() {
+            return Ok(());
+        }
+        let fields = fields.clone();
+        self.declare_volume(&fields, 0.0)
     }
 
     /// Adds (or replaces) the volume's sample of `frame`, a frame the stage lists whose `.vdb` file
@@ -422,7 +435,7 @@ impl UsdCacheWriter {
         let prim_name = self.volume_prim_name();
         // After `reopen`: the samples of the frames still listed stay.
         let frames = &self.frames;
-        let files = std::mem::take(&mut self.reopened_volume).into_iter().filter(|(f, _, _)| frames.binary_search(f).is_ok()).collect();
+        let files = std::mem::take(&mut self.reopened_volume.1).into_iter().filter(|(f, _, _)| frames.binary_search(f).is_ok()).collect();
         self.volume = Some(VolumeSequence { prim_name, fields: fields.to_vec(), padding, files });
         self.write_stage(&self.frames, None)
     }
@@ -685,13 +698,13 @@ fn volume_extent<'a>(volume: &VolumeSequence, stage: &Path, positions: impl Iter
     Ok(bounds)
 }
 
-/// The `(frame, .vdb file, extent)` samples of the volume `/World/<prim_name>` in the stage at
-/// `path` as [`volume_prim`] wrote them (file paths without the `./` it adds); none when there is no
-/// stage or no volume yet.
-fn volume_samples_on_disk(path: &Path, prim_name: &str) -> Result<Vec<VolumeSample>, UsdError> {
+/// The fields and the `(frame, .vdb file, extent)` samples of the volume `/World/<prim_name>` in the
+/// stage at `path` as [`volume_prim`] wrote them (file paths without the `./` it adds); none when
+/// there is no stage or no volume yet.
+fn volume_samples_on_disk(path: &Path, prim_name: &str) -> Result<(Vec<VolumeField>, Vec<VolumeSample>), UsdError> {
     use crate::usd::FieldValue;
     if !path.exists() {
-        return Ok(Vec::new());
+        return Ok((Vec::new(), Vec::new()));
     }
     let stage = crate::usd::read_layer(path).map_err(|e| UsdError::InvalidSettings { path: path.to_path_buf(), reason: format!("cannot read the stage back: {e}") })?;
     let samples = |property: &str| match stage.field(property, "timeSamples") {
@@ -710,7 +723,11 @@ fn volume_samples_on_disk(path: &Path, prim_name: &str) -> Result<Vec<VolumeSamp
             out.push((time as i64, file.strip_prefix("./").unwrap_or(file).to_owned(), extent));
         }
     }
-    Ok(out)
+    let volume = format!("/World/{prim_name}");
+    let is_volume = stage.field(&volume, "typeName").and_then(FieldValue::as_str) == Some("Volume");
+    let children = if is_volume { stage.prim_children(&volume) } else { Vec::new() };
+    let fields = [VolumeField::Surface, VolumeField::Temperature].into_iter().filter(|f| children.iter().any(|c| c == f.grid_name())).collect();
+    Ok((fields, out))
 }
 
 /// A `UsdVol.Volume` with a time-sampled `extent` and a `field:<grid>` relationship to one

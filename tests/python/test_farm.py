@@ -1,0 +1,112 @@
+"""viscomelt.farm on a real Dask `distributed` scheduler with worker processes on loopback.
+
+The wedge is tests/data/farm_wedge.toml: two good rows of tests/data/resume_melt.toml and two that must fail
+alone. While it runs, the worker process running the first row's simulate task is SIGKILLed after that task's
+first checkpoint, and later the worker running one of its surface tasks: the scheduler runs both tasks again,
+the simulate task resumes from its checkpoint, and the row's outputs (point cache, level sets, mesh) must be
+byte-identical to one uninterrupted `viscomelt run` of the row's scene with the export on.
+"""
+
+from __future__ import annotations
+
+import os
+import signal
+import threading
+import time
+from pathlib import Path
+
+import pytest
+
+distributed = pytest.importorskip("distributed", reason="tests/python/requirements.txt installs distributed")
+
+from conftest import DATA, output_files, run_cli  # noqa: E402
+from usd_check import composed  # noqa: E402
+from viscomelt.farm import Wedge, WedgeError, apply_override, local_cluster, run_wedge  # noqa: E402
+
+WEDGE = DATA / "farm_wedge.toml"
+
+
+@pytest.fixture(scope="module")
+def client():
+    cluster = local_cluster(workers=2, threads=1)
+    with distributed.Client(cluster) as client:
+        yield client
+    cluster.close()
+
+
+def wait_then_kill(client, key_part: str, ready, timeout: float = 120) -> int:
+    """Once `ready()` holds, SIGKILLs the worker process running the task whose key contains `key_part`;
+    returns the killed pid."""
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        if ready():
+            pids = client.run(os.getpid)
+            for address, keys in client.processing().items():
+                if any(key_part in str(k) for k in keys):
+                    os.kill(pids[address], signal.SIGKILL)
+                    return pids[address]
+        time.sleep(0.01)
+    raise AssertionError(f"no task {key_part} was running with its condition met within {timeout} s")
+
+
+def test_a_wedge_survives_killed_workers_and_failed_rows(client, viscomelt_bin: Path, tmp_path: Path) -> None:
+    wedge = Wedge.from_file(WEDGE)
+    wedge.out = tmp_path / "wedge"
+    row = wedge.out / "J_10"
+    result: list = []
+    runner = threading.Thread(target=lambda: result.append(run_wedge(wedge, client, progress=lambda line: None)))
+    runner.start()
+    try:
+        killed = [wait_then_kill(client, "simulate-J_10-", lambda: (row / "melt.checkpoints" / "melt.0003.ckpt").exists())]
+        vdbs = lambda: len(list(row.glob("surface.*.vdb")))  # noqa: E731
+        killed.append(wait_then_kill(client, "surface-J_10-", lambda: 0 < vdbs() < 12))
+    finally:
+        runner.join(timeout=600)
+    assert not runner.is_alive() and result, "the wedge did not finish"
+    report = {r.name: r for r in result[0].rows}
+
+    done = report["J_10"]
+    assert done.status == "done", done.error
+    assert done.resumed_from is not None and done.resumed_from >= 3, f"the simulate task run again did not resume: {done}"
+    assert done.surfaced == list(range(1, 13))
+    assert report["J_1000"].status == "done" and report["J_1000"].surfaced == list(range(1, 13)), report["J_1000"]
+    assert report["typo"].status == "failed" and "did you mean `jump_liquid`" in report["typo"].error, report["typo"]
+    assert "override" not in report["typo"].error or "jump_liqud" in report["typo"].error
+    assert report["tiny"].status == "failed" and report["tiny"].error.startswith("simulate: SimulationError") and "no particle fits inside" in report["tiny"].error, report["tiny"]
+    assert len(set(killed)) == 2
+
+    # The killed row against one uninterrupted run of its scene, export on.
+    reference = tmp_path / "reference"
+    run_cli(viscomelt_bin, "run", row / "scene.toml", "--out", reference, "--quiet")
+    ours, theirs = output_files(row), output_files(reference)
+    for files in (ours, theirs):
+        files.pop("stats.jsonl")
+    ours.pop("scene.toml")
+    assert sorted(ours) == sorted(theirs)
+    differing = [name for name in theirs if ours[name] != theirs[name]]
+    assert not differing, f"the farm's files differ from an uninterrupted run: {differing}"
+    assert len([n for n in ours if n.endswith(".vdb")]) == 12 and (row / "melt.usd").read_bytes()[:8] == b"PXR-USDC"
+    other = composed(wedge.out / "J_1000" / "melt.usda")
+    assert sorted(other["/World/surface/surface"]["filePath"]["samples"]) == [float(f) for f in range(1, 13)]
+
+
+def test_override_paths_reach_every_table_and_name_what_is_wrong(tmp_path: Path) -> None:
+    data = {"scene": {"frames": 4}, "material": [{"name": "wax"}, {"name": "lava"}], "object": [{"name": "b", "temperature": {"uniform": 20.0}}]}
+    apply_override(data, "material.1.jump_liquid", 3.0)
+    apply_override(data, "material.wax.density", 900.0)
+    apply_override(data, "thermal.ambient", 25.0)
+    apply_override(data, "object.b.temperature.uniform", 60.0)
+    assert data["material"] == [{"name": "wax", "density": 900.0}, {"name": "lava", "jump_liquid": 3.0}]
+    assert data["thermal"] == {"ambient": 25.0} and data["object"][0]["temperature"] == {"uniform": 60.0}
+    for path, message in [
+        ("material.2.density", "material.2: index 2 is past the 2 entries"),
+        ("material.chocolate.density", "material.chocolate: no entry named 'chocolate' (an index 0 to 1, or one of ['wax', 'lava'])"),
+        ("scene.frames.x", "scene.frames is a value (4), not a table"),
+        ("material..density", "a path is field names joined by dots"),
+    ]:
+        with pytest.raises(WedgeError, match=message.replace("(", r"\(").replace(")", r"\)").replace("[", r"\[").replace("]", r"\]")):
+            apply_override(data, path, 1.0)
+    bad = tmp_path / "bad.toml"
+    bad.write_text(f'scene = "{DATA / "resume_melt.toml"}"\nrows = []\n')
+    with pytest.raises(WedgeError, match=r"bad\.toml: unknown field `rows`"):
+        Wedge.from_file(bad)
