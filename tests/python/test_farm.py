@@ -15,13 +15,12 @@ import threading
 import time
 from pathlib import Path
 
+import distributed
 import pytest
+from conftest import DATA, output_files, run_cli
+from usd_check import composed
 
-distributed = pytest.importorskip("distributed", reason="tests/python/requirements.txt installs distributed")
-
-from conftest import DATA, output_files, run_cli  # noqa: E402
-from usd_check import composed  # noqa: E402
-from viscomelt.farm import Wedge, WedgeError, apply_override, local_cluster, run_wedge  # noqa: E402
+from viscomelt.farm import Wedge, WedgeError, apply_override, local_cluster, run_wedge
 
 WEDGE = DATA / "farm_wedge.toml"
 

@@ -80,11 +80,15 @@ def local_cluster(workers: int, threads: int | None = None) -> Any:
     )
 
 
-def submit(client: Any, prepared: list[PreparedRow]) -> dict[str, tuple[str, tuple[int, int] | None]]:
+TasksByKey = dict[str, tuple[str, tuple[int, int] | None]]
+
+
+def submit(client: Any, prepared: list[PreparedRow]) -> tuple[list[Any], TasksByKey]:
     """Submits every good row's tasks; returns the futures and, by key, each task's row and chunk
     (``None`` for the simulate task)."""
     token = uuid.uuid4().hex[:8]
-    futures, tasks_by_key = [], {}
+    futures: list[Any] = []
+    tasks_by_key: TasksByKey = {}
     for row in prepared:
         if row.error is not None:
             continue
@@ -145,15 +149,16 @@ def run_wedge(wedge: Wedge, client: Any = None, *, workers: int | None = None, p
     return WedgeReport(rows=rows, wall_seconds=time.perf_counter() - started)
 
 
-def report(row: PreparedRow, outcomes: dict[str, tuple[bool, Any]], tasks_by_key: dict[str, tuple[str, tuple[int, int] | None]]) -> RowReport:
+def report(row: PreparedRow, outcomes: dict[str, tuple[bool, Any]], tasks_by_key: TasksByKey) -> RowReport:
     if row.error is not None:
         return RowReport(row.name, "failed", error=row.error)
     mine = {chunk: outcomes[key] for key, (name, chunk) in tasks_by_key.items() if name == row.name}
-    ok, simulated = mine.pop(None)
+    ok, simulated = mine[None]
+    chunks = {chunk: outcome for chunk, outcome in mine.items() if chunk is not None}
     if not ok:
         return RowReport(row.name, "failed", error=f"simulate: {describe(simulated)}", cache=str(row.cache))
     out = RowReport(row.name, "done", cache=simulated["cache"], frames=simulated["frames"], resumed_from=simulated["resumed_from"], simulate_seconds=simulated["wall_seconds"])
-    for (first, last), (ok, chunk) in sorted(mine.items()):
+    for (first, last), (ok, chunk) in sorted(chunks.items()):
         if not ok:
             out.status = "failed"
             out.error = f"surface {first}-{last}: {describe(chunk)}"
