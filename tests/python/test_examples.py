@@ -1,4 +1,5 @@
-"""The Python examples (examples/melt_to_usdc.py, examples/wedge.py), run as a user runs them, coarse.
+"""The Python examples (examples/melt_to_usdc.py, examples/wedge.py, examples/farm_wedge.py), run as a user runs
+them, coarse.
 
 References: the lattice count of a box (6 cm at 1 cm spacing: 216 particles), the frame count and
 time codes asked for, ids stable across frames, and for the wedge the ordering the papers' jump
@@ -144,7 +145,43 @@ def test_a_failing_member_does_not_stop_the_others(tmp_path: Path) -> None:
     assert not (tmp_path / "J_-1").exists()
 
 
-@pytest.mark.parametrize("script", ["melt_to_usdc.py", "wedge.py"])
+# --- farm_wedge.py --------------------------------------------------------------------------------
+
+
+def test_a_farm_wedge_on_dask_workers_simulates_and_surfaces_every_row(tmp_path: Path) -> None:
+    jumps, frames = [1.0, 1000.0], 8
+    args = ["--jump", *jumps, "--spacing", COARSE, "--frames", frames, "--chunk", 3, "--out", tmp_path]
+    _, report = run_example("farm_wedge.py", *args, "--workers", 2)
+    assert isinstance(report, dict)
+    rows = {r["name"]: r for r in report["rows"]}
+    assert sorted(rows) == ["J_1", "J_1000"]
+    hot_motion = []
+    for jump in jumps:
+        row = rows[f"J_{jump:g}"]
+        directory = tmp_path / row["name"]
+        assert (row["status"], row["frames"], row["surfaced"]) == ("done", frames, list(range(1, frames + 1))), row
+        assert sorted(p.name for p in directory.glob("surface.*.vdb")) == [f"surface.{f:04d}.vdb" for f in range(1, frames + 1)]
+        stage = Usd.Stage.Open(str(directory / "melt.usd"))
+        volume = stage.GetPrimAtPath("/World/surface/surface")
+        assert volume.GetAttribute("filePath").GetTimeSamples() == [float(f) for f in range(1, frames + 1)]
+        prim = stage.GetPrimAtPath("/World/bunny")
+        moved = np.linalg.norm(by_id(prim, "points", frames) - by_id(prim, "points", 1), axis=1)
+        hot = by_id(prim, "primvars:temperature", 1) > 60.0
+        hot_motion.append(float(moved[hot].mean()))
+    # The row's override reached its scene: J = 1 melts run, J = 1000 hardly flows (as wedge.py's test).
+    assert hot_motion[0] > 1.5 * hot_motion[1]
+
+    outline_path = tmp_path / "job" / "wedge.outline.yaml"
+    run_example("farm_wedge.py", *args, "--opencue", outline_path)
+    import outline
+
+    layers = {layer.get_name(): layer for layer in outline.load_outline(str(outline_path)).get_layers()}
+    assert sorted(layers) == ["J_1000_simulate", "J_1000_surface", "J_1_simulate", "J_1_surface"]
+    assert (layers["J_1_surface"].get_frame_range(), layers["J_1_surface"].get_chunk_size()) == (f"1-{frames}", 3)
+    assert outline_path.with_suffix(".xml").is_file()
+
+
+@pytest.mark.parametrize("script", ["melt_to_usdc.py", "wedge.py", "farm_wedge.py"])
 def test_the_examples_explain_themselves(script: str) -> None:
     proc = subprocess.run([sys.executable, str(EXAMPLES / script), "--help"], capture_output=True, text=True, timeout=60)
     assert proc.returncode == 0 and "--spacing" in proc.stdout and "--out" in proc.stdout

@@ -9,8 +9,11 @@ byte-identical to one uninterrupted `viscomelt run` of the row's scene with the 
 
 from __future__ import annotations
 
+import json
 import os
 import signal
+import subprocess
+import sys
 import threading
 import time
 from pathlib import Path
@@ -109,3 +112,46 @@ def test_override_paths_reach_every_table_and_name_what_is_wrong(tmp_path: Path)
     bad.write_text(f'scene = "{DATA / "resume_melt.toml"}"\nrows = []\n')
     with pytest.raises(WedgeError, match=r"bad\.toml: unknown field `rows`"):
         Wedge.from_file(bad)
+
+
+def farm_command(*args: str | Path, console: bool = False) -> subprocess.CompletedProcess:
+    """`python -m viscomelt.farm ARGS`, or with `console` the `viscomelt farm ARGS` console script of the venv."""
+    prefix = [str(Path(sys.executable).with_name("viscomelt")), "farm"] if console else [sys.executable, "-m", "viscomelt.farm"]
+    return subprocess.run([*prefix, *map(str, args)], capture_output=True, text=True, timeout=600)
+
+
+def test_the_farm_command_runs_a_wedge_file_with_progress_and_reports_the_failed_row(tmp_path: Path) -> None:
+    wedge = tmp_path / "wedge.toml"
+    wedge.write_text(
+        f'scene = "{DATA / "resume_melt.toml"}"\nout = "out"\nchunk = 2\ncheckpoint_every = 2\nset = {{ "scene.frames" = 4 }}\n'
+        '[[row]]\nname = "J_10"\nset = { "material.0.jump_liquid" = 10.0 }\n'
+        '[[row]]\nname = "tiny"\nset = { "object.block.primitive.box.max" = [0.001, 0.001, 0.001] }\n'
+    )
+    proc = farm_command(wedge, "--workers", "1")
+    assert proc.returncode == 1, proc.stderr
+    report = {r["name"]: r for r in json.loads(proc.stdout.strip().splitlines()[-1])["rows"]}
+    done, tiny = report["J_10"], report["tiny"]
+    assert (done["status"], done["frames"], done["surfaced"]) == ("done", 4, [1, 2, 3, 4]), done
+    assert tiny["status"] == "failed" and "no particle fits inside" in tiny["error"], tiny
+    # Progress: every task's outcome as it lands (3 tasks per row), the simulation frame by frame, the table.
+    lines = proc.stderr.splitlines()
+    outcomes = [line for line in lines if line.startswith("[")]
+    assert [line.split("]")[0] for line in outcomes] == [f"[{n}/6" for n in range(1, 7)]
+    assert sum("simulate-tiny: failed (SimulationError" in line for line in outcomes) == 1
+    assert sum(line.endswith(": done") for line in outcomes) == 3
+    assert [line.strip() for line in lines if line.strip().startswith("simulate J_10:")] == [f"simulate J_10: {f}/4" for f in range(1, 5)]
+    assert lines[-1].startswith("1 of 2 rows done in ")
+    assert sorted(p.name for p in (tmp_path / "out" / "J_10").glob("surface.*.vdb")) == [f"surface.{f:04d}.vdb" for f in range(1, 5)]
+
+    # The console script's `farm` is the same command; --commands prints the tasks a user can run by hand.
+    listed = farm_command(wedge, "--commands", console=True)
+    row = tmp_path / "out" / "J_10"
+    assert listed.returncode == 0, listed.stderr
+    assert listed.stdout.splitlines()[:3] == [
+        f"viscomelt run {row / 'scene.toml'} --resume --no-surface --quiet",
+        f"viscomelt surface {row / 'melt.usda'} --scene {row / 'scene.toml'} --frames 1-2 --quiet",
+        f"viscomelt surface {row / 'melt.usda'} --scene {row / 'scene.toml'} --frames 3-4 --quiet",
+    ]
+    wedge.write_text(wedge.read_text().replace("chunk = 2", "chunk = 0"))
+    bad = farm_command(wedge)
+    assert bad.returncode == 2 and bad.stderr.strip() == f"error: {wedge}: field `chunk` must be a whole number of frames, at least 1, got 0"

@@ -33,7 +33,8 @@ def test_the_houdini_core_and_the_examples_type_check() -> None:
     repo = Path(__file__).resolve().parents[2]
     plugin = repo / "plugin" / "houdini" / "python"
     files = [plugin / "viscomelt_houdini" / "core.py", plugin / "viscomelt_houdini" / "layers.py"]
-    files += [repo / "examples" / "melt_to_usdc.py", repo / "examples" / "wedge.py"]
+    files += [repo / "examples" / "melt_to_usdc.py", repo / "examples" / "wedge.py", repo / "examples" / "farm_wedge.py"]
+    files += [repo / "tools" / "farm_bench.py"]
     proc = subprocess.run(
         [sys.executable, "-m", "mypy", "--ignore-missing-imports", "--disallow-untyped-defs", *map(str, files)],
         capture_output=True,
@@ -42,4 +43,4 @@ def test_the_houdini_core_and_the_examples_type_check() -> None:
         env={**os.environ, "MYPYPATH": str(plugin)},
     )
     assert proc.returncode == 0, proc.stdout + proc.stderr
-    assert proc.stdout.startswith("Success: no issues found in 4 source files")
+    assert proc.stdout.startswith("Success: no issues found in 6 source files")

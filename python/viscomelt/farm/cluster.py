@@ -137,9 +137,10 @@ def run_wedge(wedge: Wedge, client: Any = None, *, workers: int | None = None, p
         outcomes: dict[str, tuple[bool, Any]] = {}
         for done, (future, result) in enumerate(completed, start=1):
             ok = future.status == "finished"
-            outcomes[future.key] = (ok, result if ok else future.exception())
-            say(f"[{done}/{total}] {future.key.rsplit('-', 1)[0]}: {'done' if ok else f'failed ({describe(result)})'}")
-            del future, result
+            outcome = result if ok else future.exception()
+            outcomes[future.key] = (ok, outcome)
+            say(f"[{done}/{total}] {future.key.rsplit('-', 1)[0]}: {'done' if ok else f'failed ({describe(outcome)})'}")
+            del future, result, outcome
         rows = [report(row, outcomes, tasks_by_key) for row in prepared]
     finally:
         client.unsubscribe_topic(tasks.PROGRESS_TOPIC)
