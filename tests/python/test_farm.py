@@ -155,3 +155,31 @@ def test_the_farm_command_runs_a_wedge_file_with_progress_and_reports_the_failed
     wedge.write_text(wedge.read_text().replace("chunk = 2", "chunk = 0"))
     bad = farm_command(wedge)
     assert bad.returncode == 2 and bad.stderr.strip() == f"error: {wedge}: field `chunk` must be a whole number of frames, at least 1, got 0"
+
+
+def test_the_farm_command_runs_on_a_cluster_started_with_the_dask_commands(tmp_path: Path) -> None:
+    # What the README says to run on a cluster, on loopback: `dask scheduler`, a `dask worker` process, then
+    # `viscomelt farm --scheduler`.
+    dask = Path(sys.executable).with_name("dask")
+    address_file = tmp_path / "scheduler.json"
+    scheduler = subprocess.Popen([dask, "scheduler", "--host", "127.0.0.1", "--port", "0", "--no-dashboard", "--scheduler-file", address_file], stderr=subprocess.DEVNULL)
+    worker = None
+    try:
+        deadline = time.monotonic() + 60
+        while not address_file.is_file() and time.monotonic() < deadline:
+            time.sleep(0.1)
+        address = json.loads(address_file.read_text())["address"]
+        worker = subprocess.Popen([dask, "worker", address, "--nthreads", "1", "--no-dashboard"], stderr=subprocess.DEVNULL, env={**os.environ, "RAYON_NUM_THREADS": "1"})
+        wedge = tmp_path / "wedge.toml"
+        wedge.write_text(f'scene = "{DATA / "resume_melt.toml"}"\nout = "out"\nchunk = 2\nset = {{ "scene.frames" = 3 }}\n[[row]]\nname = "J_10"\nset = {{ "material.0.jump_liquid" = 10.0 }}\n')
+        proc = farm_command(wedge, "--scheduler", address)
+    finally:
+        for process in (worker, scheduler):
+            if process is not None:
+                process.terminate()
+                process.wait(timeout=60)
+    assert proc.returncode == 0, proc.stderr
+    (row,) = json.loads(proc.stdout.strip().splitlines()[-1])["rows"]
+    assert (row["status"], row["frames"], row["surfaced"]) == ("done", 3, [1, 2, 3]), row
+    linked = composed(tmp_path / "out" / "J_10" / "melt.usda")["/World/surface/surface"]["filePath"]["samples"]
+    assert sorted(linked) == [1.0, 2.0, 3.0]

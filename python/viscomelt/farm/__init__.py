@@ -9,7 +9,7 @@
 - ``python -m viscomelt.farm WEDGE`` / ``viscomelt farm WEDGE``: the command line.
 
 Every task is the library call behind a command a user can run by hand (:attr:`PreparedRow.commands`).
-Needs ``pip install "viscomelt[farm]"`` (``distributed``), and ``opencue-pyoutline`` for OpenCue.
+Needs ``pip install "viscomelt[farm]"`` (``distributed``), and ``"viscomelt[opencue]"`` (``opencue-pyoutline``) for OpenCue.
 """
 
 from __future__ import annotations
