@@ -84,7 +84,7 @@ impl CheckpointStore {
                 found.push((frame, entry.path()));
             }
         }
-        found.sort_by(|a, b| b.0.cmp(&a.0));
+        found.sort_by_key(|(frame, _)| std::cmp::Reverse(*frame));
         Ok(found)
     }
 

@@ -64,8 +64,7 @@ impl RunSummary {
 #[pyfunction]
 #[pyo3(signature = (scene, *, out_dir=None, frames=None, meshes=None, progress=None, resume=false, surface=true))]
 pub fn run(
-    py: Python<'_>,
-    scene: &Scene,
+    scene: &Bound<'_, Scene>,
     out_dir: Option<PathBuf>,
     frames: Option<u32>,
     meshes: Option<&Bound<'_, PyDict>>,
@@ -73,6 +72,8 @@ pub fn run(
     resume: bool,
     surface: bool,
 ) -> PyResult<RunSummary> {
+    let py = scene.py();
+    let scene = scene.get();
     if frames == Some(0) {
         return Err(crate::errors::SceneError::new_err("run(): frames must be at least 1"));
     }
@@ -122,5 +123,5 @@ fn report(py: Python<'_>, progress: Option<&Py<PyAny>>, p: &Progress<'_>) -> PyR
     let stats = convert::stats_to_py(py, p.stats)?;
     let answer = progress.call1(py, (p.frame, p.frames, stats))?;
     let answer = answer.bind(py);
-    Ok(!(answer.is_instance_of::<PyBool>() && !answer.is_truthy()?))
+    Ok(!answer.is_instance_of::<PyBool>() || answer.is_truthy()?)
 }

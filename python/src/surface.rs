@@ -42,7 +42,7 @@ pub fn surface(
                 let answer = py.check_signals().and_then(|()| match &progress {
                     Some(callback) => callback.call1(py, (frame, done, total)).and_then(|answer| {
                         let answer = answer.bind(py);
-                        Ok(!(answer.is_instance_of::<pyo3::types::PyBool>() && !answer.is_truthy()?))
+                        Ok(!answer.is_instance_of::<pyo3::types::PyBool>() || answer.is_truthy()?)
                     }),
                     None => Ok(true),
                 });
