@@ -6,7 +6,8 @@
 The demo scene (examples/demo.toml, about 9,900 particles) is simulated once with the export off; then,
 for each repeat, each worker count in turn (interleaved, so a busy machine slows both alike): the cache is
 copied to a fresh directory, a ``distributed.LocalCluster`` of that many worker processes on loopback is
-started (not timed), and the surface tasks of :mod:`viscomelt.farm.tasks` (level set with its temperature
+started (not timed; with ``--pin`` each worker is bound to a core of its own, one solver thread, so that
+OpenVDB's and the solver's threads do not spread over both cores), and the surface tasks of :mod:`viscomelt.farm.tasks` (level set with its temperature
 grid and the mesh clip, the wedge's surface task) are submitted one per chunk and waited for (timed). The
 outputs of every run are compared with the first run's, byte for byte. Prints one JSON line per run (wall
 time; the tasks' summed wall and CPU time, CPU over every thread of the worker, so CPU ≈ task time means a
@@ -55,8 +56,9 @@ def timed_surface(scene: str, cache: str, first: int, last: int) -> dict[str, An
     return {**result, "cpu_seconds": time.process_time() - cpu}
 
 
-def surface_once(workers: int, scene_file: Path, source: Path, target: Path, frames: int, chunk: int) -> dict[str, Any]:
-    """Surfaces a fresh copy of the cache in `source` into `target` on `workers` worker processes."""
+def surface_once(workers: int, scene_file: Path, source: Path, target: Path, frames: int, chunk: int, pin: bool) -> dict[str, Any]:
+    """Surfaces a fresh copy of the cache in `source` into `target` on `workers` worker processes; with `pin`,
+    each worker on a core of its own, with one solver thread."""
     from distributed import Client, wait
 
     from viscomelt.farm import local_cluster
@@ -65,9 +67,13 @@ def surface_once(workers: int, scene_file: Path, source: Path, target: Path, fra
     target.mkdir(parents=True)
     shutil.copy2(source / "melt.usd", target / "melt.usd")
     shutil.copytree(source / "melt.frames", target / "melt.frames")
-    cluster = local_cluster(workers)
+    cluster = local_cluster(workers, threads=1 if pin else None)
     try:
         with Client(cluster) as client:
+            if pin:
+                # Before the first task: OpenVDB's TBB sizes its thread pool from the affinity mask then.
+                for core, address in enumerate(sorted(client.scheduler_info()["workers"])):
+                    client.run(os.sched_setaffinity, 0, {core % (os.cpu_count() or 1)}, workers=[address])
             client.run(lambda: __import__("viscomelt").__version__)
             started = time.perf_counter()
             futures = [
@@ -100,6 +106,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--repeat", type=int, default=2)
     parser.add_argument("--workers", type=int, nargs="+", default=[1, 2])
     parser.add_argument("--out", type=Path, default=REPO / "target" / "farm_bench")
+    parser.add_argument("--pin", action="store_true", help="each worker on one core of its own, one solver thread (default: the cores shared out)")
     args = parser.parse_args(argv)
 
     import viscomelt
@@ -119,13 +126,13 @@ def main(argv: list[str] | None = None) -> int:
     for repeat in range(args.repeat):
         for workers in args.workers:
             target = args.out / f"run-{repeat}-{workers}"
-            run = surface_once(workers, scene_file, cache_dir, target, args.frames, args.chunk)
+            run = surface_once(workers, scene_file, cache_dir, target, args.frames, args.chunk, args.pin)
             files = outputs(target)
             if reference is None:
                 reference = files
             elif files != reference:
                 raise SystemExit(f"{target}: the outputs differ from the first run's")
-            run.update({"repeat": repeat, "frames": args.frames, "chunk": args.chunk, "particles": summary.particles, "cores": os.cpu_count()})
+            run.update({"repeat": repeat, "pinned": args.pin, "frames": args.frames, "chunk": args.chunk, "particles": summary.particles, "cores": os.cpu_count()})
             print(json.dumps(run), flush=True)
             runs.append(run)
     medians = {w: statistics.median(r["wall_seconds"] for r in runs if r["workers"] == w) for w in args.workers}
