@@ -72,7 +72,9 @@ impl CheckpointStore {
     pub fn list(&self) -> Result<Vec<(u32, PathBuf)>, CheckpointError> {
         let entries = match fs::read_dir(&self.dir) {
             Ok(entries) => entries,
-            Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Ok(Vec::new()),
+            // No directory (or a file where one would be): no checkpoints, and the output writers name the
+            // unusable output directory themselves.
+            Err(e) if matches!(e.kind(), std::io::ErrorKind::NotFound | std::io::ErrorKind::NotADirectory) => return Ok(Vec::new()),
             Err(e) => return Err(Self::io(&self.dir)(e)),
         };
         let prefix = format!("{}.", self.stem);
