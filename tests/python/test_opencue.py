@@ -20,7 +20,11 @@ from viscomelt.farm import Wedge, write_outline
 def test_the_outline_round_trips_through_pyoutline_with_layers_ranges_and_dependencies(tmp_path: Path) -> None:
     wedge = Wedge.from_file(DATA / "farm_wedge.toml")
     wedge.out = tmp_path / "wedge"
+    # An outline loaded before (pyoutline's current one) keeps its layers and takes none of the wedge's.
+    earlier = outline.Outline("earlier", current=True)
     path = write_outline(wedge, tmp_path / "wedge.outline.yaml", spec=tmp_path / "wedge.xml")
+    assert outline.current_outline() is earlier and earlier.get_layers() == []
+    outline.Outline.current = None
     job = outline.load_outline(str(path))
 
     assert job.get_name() == "viscomelt_farm_wedge"

@@ -32,16 +32,20 @@ def build_outline(wedge: Wedge, prepared: list[PreparedRow] | None = None, *, na
     import outline.modules.shell
 
     rows = [r for r in (prepared if prepared is not None else wedge.prepare()) if r.error is None]
-    job = outline.Outline(name or f"viscomelt_{wedge.source.stem if wedge.source else wedge.out.name}")
-    for row in rows:
-        frames = f"1-{row.frames}"
-        simulate, *_ = row.commands
-        simulate_layer = outline.modules.shell.Shell(f"{row.name}_simulate", command=[viscomelt, *simulate[1:]], range=frames, chunk=row.frames)
-        surface = surface_command(row, "#FRAME_START#", "#FRAME_END#")
-        surface_layer = outline.modules.shell.Shell(f"{row.name}_surface", command=[viscomelt, *surface[1:]], range=frames, chunk=wedge.chunk)
-        surface_layer.depend_on(simulate_layer, outline.depend.DependType.FrameByFrame)
-        job.add_layer(simulate_layer)
-        job.add_layer(surface_layer)
+    # pyoutline adds every new layer to its current outline, a process-wide setting that `load_outline` also
+    # sets: this job is the current one while its layers are made, and the previous one is put back.
+    previous = outline.current_outline()
+    job = outline.Outline(name or f"viscomelt_{wedge.source.stem if wedge.source else wedge.out.name}", current=True)
+    try:
+        for row in rows:
+            frames = f"1-{row.frames}"
+            simulate, *_ = row.commands
+            simulate_layer = outline.modules.shell.Shell(f"{row.name}_simulate", command=[viscomelt, *simulate[1:]], range=frames, chunk=row.frames)
+            surface = surface_command(row, "#FRAME_START#", "#FRAME_END#")
+            surface_layer = outline.modules.shell.Shell(f"{row.name}_surface", command=[viscomelt, *surface[1:]], range=frames, chunk=wedge.chunk)
+            surface_layer.depend_on(simulate_layer, outline.depend.DependType.FrameByFrame)
+    finally:
+        outline.Outline.current = previous
     return job
 
 
