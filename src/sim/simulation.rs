@@ -1019,7 +1019,8 @@ impl Simulation {
             landed = false;
         }
         if let Some(heat_settings) = settings.heat {
-            *heat_in += dt * heat_settings.time_scale * external_power.par_iter().sum::<f64>();
+            // A sequential sum: rayon's float reduction is grouped by work stealing, which differs from run to run.
+            *heat_in += dt * heat_settings.time_scale * external_power.iter().sum::<f64>();
         }
         if motion && settings.periodicity.any() {
             // Back into the domain through the periodic faces, once the step is accepted (the
