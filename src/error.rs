@@ -16,6 +16,13 @@ pub enum Error {
     /// An output could not be written.
     #[error(transparent)]
     Export(#[from] crate::export::ExportError),
+    /// A checkpoint could not be written, read or matched to the scene.
+    #[error(transparent)]
+    Checkpoint(#[from] crate::sim::checkpoint::CheckpointError),
+    /// A `viscomelt surface` job could not run.
+    #[cfg(feature = "openvdb")]
+    #[error(transparent)]
+    Surfacing(#[from] crate::surfacing::SurfacingError),
     /// A point cache could not be read back.
     #[error(transparent)]
     Cache(#[from] crate::cache::CacheError),
@@ -39,7 +46,9 @@ impl Error {
                 e,
                 crate::sim::SimError::Unstable { .. } | crate::sim::SimError::Threads { .. } | crate::sim::SimError::Interrupted { .. }
             ),
-            Error::Export(_) | Error::Cache(_) | Error::Preview(_) => true,
+            Error::Export(_) | Error::Checkpoint(_) | Error::Cache(_) | Error::Preview(_) => true,
+            #[cfg(feature = "openvdb")]
+            Error::Surfacing(_) => true,
             Error::Validate(e) => matches!(e, crate::validate::ValidateError::Write { .. }),
             Error::Bench(_) => false,
         }

@@ -27,6 +27,9 @@ pub mod cache;
 pub mod preview;
 pub mod run;
 pub mod interrupt;
+pub mod resume;
+#[cfg(feature = "openvdb")]
+pub mod surfacing;
 pub mod validate;
 pub mod bench;
 pub mod cli;

@@ -39,6 +39,8 @@ pub struct RunSummary {
     stats: Py<PyDict>,
     /// Wall time per stage over the run, s; None for a stage the scene does not run.
     stages: Py<PyDict>,
+    /// The checkpoint frame a resumed run continued after (`resume=True`), or None.
+    resumed_from: Option<u32>,
 }
 
 #[pymethods]
@@ -57,24 +59,29 @@ impl RunSummary {
     }
 }
 
-/// Runs `scene` to its last frame, writing its outputs frame by frame.
+/// Runs `scene` to its last frame, writing its outputs frame by frame; with `resume`, from the newest
+/// checkpoint beside the cache (`[output] checkpoint_every`), as `viscomelt run --resume` does; with
+/// `surface=False` without the level sets and mesh, for `viscomelt.surface` (`--no-surface`).
 #[pyfunction]
-#[pyo3(signature = (scene, *, out_dir=None, frames=None, meshes=None, progress=None))]
+#[pyo3(signature = (scene, *, out_dir=None, frames=None, meshes=None, progress=None, resume=false, surface=true))]
 pub fn run(
-    py: Python<'_>,
-    scene: &Scene,
+    scene: &Bound<'_, Scene>,
     out_dir: Option<PathBuf>,
     frames: Option<u32>,
     meshes: Option<&Bound<'_, PyDict>>,
     progress: Option<Py<PyAny>>,
+    resume: bool,
+    surface: bool,
 ) -> PyResult<RunSummary> {
+    let py = scene.py();
+    let scene = scene.get();
     if frames == Some(0) {
         return Err(crate::errors::SceneError::new_err("run(): frames must be at least 1"));
     }
     let meshes = convert::meshes_from_py(meshes, &scene.inner)?;
     let interrupt = viscomelt::interrupt::Interrupt::new();
     let signals = crate::simulation::sigint_guard(py, &interrupt)?;
-    let options = RunOptions { out_dir, frames, interrupt: Some(interrupt) };
+    let options = RunOptions { out_dir, frames, resume, no_surface: !surface, interrupt: Some(interrupt) };
     let scene = scene.inner.clone();
     let mut raised: Option<PyErr> = None;
     let result = py.detach(|| {
@@ -113,6 +120,7 @@ pub fn run(
         notes: summary.notes,
         stats: convert::stats_to_py(py, &summary.last_frame)?.unbind(),
         stages: convert::stages_to_py(py, &summary.stages)?.unbind(),
+        resumed_from: summary.resumed_from,
     })
 }
 
@@ -124,5 +132,5 @@ fn report(py: Python<'_>, progress: Option<&Py<PyAny>>, p: &Progress<'_>) -> PyR
     let stats = convert::stats_to_py(py, p.stats)?;
     let answer = progress.call1(py, (p.frame, p.frames, stats))?;
     let answer = answer.bind(py);
-    Ok(!(answer.is_instance_of::<PyBool>() && !answer.is_truthy()?))
+    Ok(!answer.is_instance_of::<PyBool>() || answer.is_truthy()?)
 }

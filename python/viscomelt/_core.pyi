@@ -12,6 +12,7 @@ __version__: str
 
 __all__ = [
     "Error",
+    "CheckpointError",
     "ExportError",
     "MeshError",
     "RunSummary",
@@ -23,6 +24,7 @@ __all__ = [
     "__version__",
     "main",
     "run",
+    "surface",
 ]
 
 # Vertices (V, 3), triangles (F, 3) int, and per-vertex temperatures (V,) °C or None.
@@ -35,6 +37,7 @@ class SceneError(Error): ...
 class MeshError(Error): ...
 class SimulationError(Error): ...
 class ExportError(Error): ...
+class CheckpointError(Error): ...
 
 @final
 class Scene:
@@ -82,6 +85,8 @@ class RunSummary:
     def stats(self) -> dict[str, Any]: ...
     @property
     def stages(self) -> dict[str, float | None]: ...
+    @property
+    def resumed_from(self) -> int | None: ...
 
 @final
 class _FieldBuffer: ...
@@ -141,5 +146,15 @@ def run(
     frames: int | None = None,
     meshes: dict[str, _MeshArrays] | None = None,
     progress: Callable[[int, int, dict[str, Any]], bool | None] | None = None,
+    resume: bool = False,
+    surface: bool = True,
 ) -> RunSummary: ...
+def surface(
+    cache: str | os.PathLike[str],
+    *,
+    scene: Scene | str | os.PathLike[str] | None = None,
+    frames: tuple[int, int] | None = None,
+    out_dir: str | os.PathLike[str] | None = None,
+    progress: Callable[[int, int, int], bool | None] | None = None,
+) -> list[int]: ...
 def main(argv: list[str]) -> int: ...

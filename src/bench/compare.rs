@@ -193,7 +193,7 @@ pub fn measure_demo(simulated_seconds: Option<f64>) -> Result<ComparisonResult, 
     let (scene, bunny) = super::demo_scene()?;
     let frames = simulated_seconds.map(|t| frames_for(t, scene.scene.fps));
     let dir = std::env::temp_dir().join(format!("viscomelt-bench-demo-{}", std::process::id()));
-    let options = RunOptions { out_dir: Some(dir.clone()), frames, interrupt: None };
+    let options = RunOptions { out_dir: Some(dir.clone()), frames, ..RunOptions::default() };
     let memory = process::start();
     let mut totals = FrameTotals::default();
     let summary = run_scene_with_meshes(&scene, &options, vec![(0, bunny)], &mut |progress| {

@@ -44,19 +44,57 @@ impl MeshCacheWriter {
     /// Starts the stage at `path` (`.usda` text, `.usdc` or `.usd` crate), removing clips of a previous
     /// run of the same name.
     pub fn create(path: &Path, fps: f64, start_frame: i64) -> Result<Self, UsdError> {
+        let writer = Self::with_layout(path, fps, start_frame)?;
+        writer.layout.write(&writer.layout.stage, &writer.stage(&[]))?;
+        writer.layout.remove_stale_files()?;
+        writer.write_manifest()?;
+        Ok(writer)
+    }
+
+    /// Opens the stage at `path` as it is on disk (see [`super::UsdCacheWriter::reopen`]) and rewrites
+    /// it and its manifest to list the clips present: with `keep_through = Some(last)` (a resumed run)
+    /// those up to `last`, after which later clips and temporary files are removed; with `None` all
+    /// of them, removing nothing (other processes may be writing clips of other frames).
+    pub fn reopen(path: &Path, fps: f64, start_frame: i64, keep_through: Option<i64>) -> Result<Self, UsdError> {
+        let mut writer = Self::with_layout(path, fps, start_frame)?;
+        let mut frames = writer.layout.frames_on_disk()?;
+        if let Some(last) = keep_through {
+            frames.retain(|&f| f <= last);
+        }
+        writer.frames = frames;
+        writer.write_manifest()?;
+        writer.layout.write(&writer.layout.stage, &writer.stage(&writer.frames))?;
+        if let Some(last) = keep_through {
+            writer.layout.remove_stale_files_after(last)?;
+        }
+        Ok(writer)
+    }
+
+    fn with_layout(path: &Path, fps: f64, start_frame: i64) -> Result<Self, UsdError> {
         if !(fps.is_finite() && fps > 0.0) {
             return Err(UsdError::InvalidSettings { path: path.to_path_buf(), reason: format!("fps must be a finite number above 0, got {fps}") });
         }
-        let writer = Self { layout: ClipLayout::create(path)?, fps, start_frame, frames: Vec::new() };
-        writer.layout.write(&writer.layout.stage, &writer.stage(&[]))?;
-        writer.layout.remove_stale_files()?;
+        Ok(Self { layout: ClipLayout::create(path)?, fps, start_frame, frames: Vec::new() })
+    }
+
+    fn write_manifest(&self) -> Result<(), UsdError> {
         let mut surface = Prim::over("surface");
         surface.properties = ATTRIBUTES.iter().map(|&(type_name, name)| Property::Attribute(Attribute::declare(name, type_name))).collect();
         let mut world = Prim::over("World");
         world.children.push(surface);
         let manifest = Layer { metadata: vec![("documentation", Value::String("viscomelt clip manifest: the attributes the value clips hold".into()))], prims: vec![world] };
-        writer.layout.write(&writer.layout.manifest_path(), &manifest)?;
-        Ok(writer)
+        self.layout.write(&self.layout.manifest_path(), &manifest)
+    }
+
+    /// The frames the stage lists.
+    pub fn frames(&self) -> &[i64] {
+        &self.frames
+    }
+
+    /// Writes frame `frame`'s clip only, leaving the stage as it is (for processes that write
+    /// disjoint frames; one of them then lists them all with [`MeshCacheWriter::reopen`]).
+    pub fn write_clip(&self, frame: i64, mesh: &SurfaceMesh) -> Result<(), UsdError> {
+        self.render_clip(frame, mesh)
     }
 
     /// The stage's path.
@@ -72,10 +110,20 @@ impl MeshCacheWriter {
     /// Writes frame `frame` (after the previous one): its clip lands, then the stage is rewritten to
     /// list it. Non-finite points are refused before anything is written.
     pub fn write_frame(&mut self, frame: i64, mesh: &SurfaceMesh) -> Result<(), UsdError> {
-        let clip_path = self.layout.clip_path(frame);
         if frame < self.start_frame || self.frames.last().is_some_and(|&last| frame <= last) {
             return Err(UsdError::FrameOrder { path: self.layout.stage.clone(), frame, reason: "frames must increase from the start frame".into() });
         }
+        self.render_clip(frame, mesh)?;
+        let mut frames = self.frames.clone();
+        frames.push(frame);
+        self.layout.write(&self.layout.stage, &self.stage(&frames))?;
+        self.frames = frames;
+        Ok(())
+    }
+
+    /// Writes frame `frame`'s clip atomically; non-finite points are refused before anything is written.
+    fn render_clip(&self, frame: i64, mesh: &SurfaceMesh) -> Result<(), UsdError> {
+        let clip_path = self.layout.clip_path(frame);
         let points: Vec<Vec3> = mesh.points.iter().map(|&p| Vec3::from_array(p)).collect();
         if let Some(index) = points.iter().position(|p| !p.is_finite()) {
             return Err(UsdError::NonFinite { path: clip_path, object: "surface".into(), attribute: "points", index, value: points[index].max_element() });
@@ -117,12 +165,7 @@ impl MeshCacheWriter {
             ("upAxis", Value::Token("Z".into())),
         ];
         let clip = Layer { metadata, prims: vec![world] };
-        self.layout.write(&clip_path, &clip)?;
-        let mut frames = self.frames.clone();
-        frames.push(frame);
-        self.layout.write(&self.layout.stage, &self.stage(&frames))?;
-        self.frames = frames;
-        Ok(())
+        self.layout.write(&clip_path, &clip)
     }
 
     fn stage(&self, frames: &[i64]) -> Layer<'static> {

@@ -223,6 +223,9 @@ impl Scene {
         if crate::usd::Encoding::for_file_name(&output.usd).is_none() || output.usd.starts_with('.') {
             return Err(check.fail("[output]", "usd", format!("needs a .usd or .usdc (crate) or .usda (text) file name, got {:?}", output.usd)));
         }
+        if output.checkpoint_every == Some(0) {
+            return Err(check.fail("[output]", "checkpoint_every", "must be at least 1 frame (leave it out for no checkpoints)"));
+        }
         #[cfg(not(feature = "openvdb"))]
         {
             if output.vdb.is_some() {
@@ -235,6 +238,15 @@ impl Scene {
         #[cfg(feature = "openvdb")]
         check.surface_outputs(output, self.scene.particle_spacing)?;
         Ok(())
+    }
+}
+
+#[cfg(feature = "openvdb")]
+impl super::OutputSettings {
+    /// Checks `vdb` and `mesh` on their own, as `viscomelt surface` takes them (from a scene or from
+    /// flags) for a cache of `particle_spacing`; errors name `file`.
+    pub fn validate_surface_outputs(&self, particle_spacing: f64, file: &str) -> Result<(), SceneError> {
+        Checker { file }.surface_outputs(self, particle_spacing)
     }
 }
 

@@ -88,9 +88,36 @@ impl ClipLayout {
         write_atomic(target, |w| self.encoding.write(w, layer))
     }
 
+    /// The frames whose clips (in this layout's encoding) are in the frames directory, increasing.
+    pub fn frames_on_disk(&self) -> Result<Vec<i64>, UsdError> {
+        let read_error = |error| UsdError::Io { path: self.frames_dir.clone(), error };
+        let prefix = format!("{}.", self.stem);
+        let suffix = format!(".{}", self.encoding.extension());
+        let mut frames = Vec::new();
+        for entry in fs::read_dir(&self.frames_dir).map_err(read_error)? {
+            let name = entry.map_err(read_error)?.file_name();
+            let frame = name.to_str().and_then(|n| n.strip_prefix(&prefix)).and_then(|r| r.strip_suffix(&suffix)).filter(|f| is_frame_number(f));
+            if let Some(frame) = frame.and_then(|f| f.parse().ok()) {
+                frames.push(frame);
+            }
+        }
+        frames.sort_unstable();
+        Ok(frames)
+    }
+
     /// Removes clips (of either encoding) and temporary files of a previous run of the same name, and
     /// the stage's own temporary file.
     pub fn remove_stale_files(&self) -> Result<(), UsdError> {
+        self.remove_stale(None)
+    }
+
+    /// [`ClipLayout::remove_stale_files`] for a run that continues after frame `last`: only the clips
+    /// of later frames go.
+    pub fn remove_stale_files_after(&self, last: i64) -> Result<(), UsdError> {
+        self.remove_stale(Some(last))
+    }
+
+    fn remove_stale(&self, keep_through: Option<i64>) -> Result<(), UsdError> {
         let read_error = |error| UsdError::Io { path: self.frames_dir.clone(), error };
         let stage_tmp = temp_path(&self.stage);
         if stage_tmp.exists() {
@@ -107,7 +134,8 @@ impl ClipLayout {
             let is_clip = file_name
                 .strip_prefix(&clip_prefix)
                 .and_then(|rest| rest.strip_suffix(".usda").or_else(|| rest.strip_suffix(".usdc")))
-                .is_some_and(is_frame_number);
+                .filter(|f| is_frame_number(f))
+                .is_some_and(|f| keep_through.is_none_or(|last| f.parse::<i64>().is_ok_and(|f| f > last)));
             let is_tmp = file_name.starts_with(&tmp_prefix) && file_name.ends_with(".tmp");
             if is_clip || is_tmp {
                 let path = entry.path();

@@ -255,6 +255,10 @@ pub struct UsdCacheWriter {
     frames: Vec<i64>,
     /// The `UsdVol.Volume` of the level-set sequence, when one is declared.
     volume: Option<VolumeSequence>,
+    /// The volume's fields and samples in the stage as it was on disk when
+    /// [`UsdCacheWriter::reopen`]ed, for [`UsdCacheWriter::declare_volume`] or
+    /// [`UsdCacheWriter::keep_volume`] to carry over.
+    reopened_volume: (Vec<VolumeField>, Vec<VolumeSample>),
 }
 
 /// The level-set sequence referenced from the stage: a `UsdVol.Volume` at `/World/<prim_name>`
@@ -269,6 +273,9 @@ struct VolumeSequence {
     /// `(frame, path relative to the stage, extent)` of every finished frame that has a file.
     files: Vec<(i64, String, [Vec3; 2])>,
 }
+
+/// `(frame, .vdb path as authored, extent)` of one frame of a volume.
+type VolumeSample = (i64, String, [Vec3; 2]);
 
 /// A grid of the `.vdb` files and its `OpenVDBAsset.fieldClass`.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -306,6 +313,15 @@ impl UsdCacheWriter {
     /// files of a previous run of the same name, and writes the clip manifest. Errors name the directory
     /// or file that could not be created or written.
     pub fn create(path: &Path, settings: StageSettings) -> Result<Self, UsdError> {
+        let writer = Self::with_layout(path, settings)?;
+        writer.write_stage(&writer.frames, None)?;
+        writer.layout.remove_stale_files()?;
+        writer.layout.write(&writer.layout.manifest_path(), &writer.manifest())?;
+        Ok(writer)
+    }
+
+    /// Checks `path` and `settings` and creates the directories; writes nothing.
+    fn with_layout(path: &Path, settings: StageSettings) -> Result<Self, UsdError> {
         let invalid = |reason: String| UsdError::InvalidSettings { path: path.to_path_buf(), reason };
         if !(settings.fps.is_finite() && settings.fps > 0.0) {
             return Err(invalid(format!("fps must be a finite number above 0, got {}", settings.fps)));
@@ -314,11 +330,79 @@ impl UsdCacheWriter {
             return Err(invalid("an object name is empty".into()));
         }
         let layout = ClipLayout::create(path)?;
-        let writer = Self { layout, prim_names: unique_identifiers(&settings.object_names), settings, frames: Vec::new(), volume: None };
-        writer.write_stage(&writer.frames, None)?;
-        writer.layout.remove_stale_files()?;
+        Ok(Self { layout, prim_names: unique_identifiers(&settings.object_names), settings, frames: Vec::new(), volume: None, reopened_volume: (Vec::new(), Vec::new()) })
+    }
+
+    /// Opens the cache at `path` as it is on disk, to continue it or to link level sets into it;
+    /// `settings` must be the ones it was written with. Its frames are the clips present, and the
+    /// volume samples (`.vdb` file and extent per frame) of its stage are kept for
+    /// [`UsdCacheWriter::declare_volume`] to carry over.
+    ///
+    /// With `keep_through = Some(last)` (a resumed run), frames `start_frame..=last` must all be
+    /// there; the stage is rewritten to list them (without a volume until one is declared), then the
+    /// clips of later frames and temporary files are removed. With `None` (processes linking
+    /// disjoint frames' level sets into a finished cache, one at a time under a lock) every clip
+    /// present stays and the stage is rewritten only by the calls that follow; nothing is removed.
+    pub fn reopen(path: &Path, settings: StageSettings, keep_through: Option<i64>) -> Result<Self, UsdError> {
+        let mut writer = Self::with_layout(path, settings)?;
+        let mut frames = writer.layout.frames_on_disk()?;
+        if let Some(last) = keep_through {
+            frames.retain(|&f| f <= last);
+            if let Some(missing) = (writer.settings.start_frame..=last).find(|f| frames.binary_search(f).is_err()) {
+                let reason = format!("cannot continue after frame {last}: the clip of frame {missing} ({}) is missing", writer.layout.clip_path(missing).display());
+                return Err(UsdError::InvalidSettings { path: path.to_path_buf(), reason });
+            }
+        }
+        writer.frames = frames;
+        writer.reopened_volume = volume_samples_on_disk(path, &writer.volume_prim_name())?;
         writer.layout.write(&writer.layout.manifest_path(), &writer.manifest())?;
+        if let Some(last) = keep_through {
+            writer.write_stage(&writer.frames, None)?;
+            writer.layout.remove_stale_files_after(last)?;
+        }
         Ok(writer)
+    }
+
+    /// The frames the stage lists.
+    pub fn frames(&self) -> &[i64] {
+        &self.frames
+    }
+
+    /// After [`UsdCacheWriter::reopen`], for a writer that declares no volume of its own (a run that
+    /// leaves its level sets to `viscomelt surface`): keeps the volume the stage had, with its samples of
+    /// the frames still listed, and rewrites the stage. Nothing changes when it had none.
+    pub fn keep_volume(&mut self) -> Result<(), UsdError> {
+        let (fields, _) = &self.reopened_volume;
+        if fields.is_empty() || self.volume.is_some() {
+            return Ok(());
+        }
+        let fields = fields.clone();
+        self.declare_volume(&fields, 0.0)
+    }
+
+    /// Adds (or replaces) the volume's sample of `frame`, a frame the stage lists whose `.vdb` file
+    /// (`file`, relative to the stage's directory, or absolute) is complete on disk; `positions` are
+    /// that frame's points (every object), for the extent. Rewrites the stage.
+    pub fn link_volume_file(&mut self, frame: i64, file: &str, positions: &[Vec3]) -> Result<(), UsdError> {
+        if self.frames.binary_search(&frame).is_err() {
+            return Err(UsdError::FrameOrder { path: self.layout.stage.clone(), frame, reason: "the cache has no clip of this frame".into() });
+        }
+        let Some(volume) = &self.volume else {
+            return Err(UsdError::InvalidSettings { path: self.layout.stage.clone(), reason: "a volume file was given but no volume was declared".into() });
+        };
+        let sample = (frame, file.to_owned(), volume_extent(volume, &self.layout.stage, positions.iter())?);
+        let volume = self.volume.as_mut().expect("declared");
+        volume.files.retain(|(f, _, _)| *f != frame);
+        let at = volume.files.partition_point(|(f, _, _)| *f < frame);
+        volume.files.insert(at, sample);
+        self.write_stage(&self.frames, None)
+    }
+
+    /// The prim name a volume gets: `surface`, made unique among the objects' prims.
+    fn volume_prim_name(&self) -> String {
+        let mut names = self.settings.object_names.clone();
+        names.push("surface".to_owned());
+        unique_identifiers(&names).pop().unwrap_or_else(|| "surface".to_owned())
     }
 
     /// The encoding of the stage and its clips.
@@ -349,10 +433,11 @@ impl UsdCacheWriter {
         if !(padding.is_finite() && padding >= 0.0) {
             return Err(UsdError::InvalidSettings { path: self.layout.stage.clone(), reason: format!("volume padding must be finite and at least 0, got {padding}") });
         }
-        let mut names = self.settings.object_names.clone();
-        names.push("surface".to_owned());
-        let prim_name = unique_identifiers(&names).pop().unwrap_or_else(|| "surface".to_owned());
-        self.volume = Some(VolumeSequence { prim_name, fields: fields.to_vec(), padding, files: Vec::new() });
+        let prim_name = self.volume_prim_name();
+        // After `reopen`: the samples of the frames still listed stay.
+        let frames = &self.frames;
+        let files = std::mem::take(&mut self.reopened_volume.1).into_iter().filter(|(f, _, _)| frames.binary_search(f).is_ok()).collect();
+        self.volume = Some(VolumeSequence { prim_name, fields: fields.to_vec(), padding, files });
         self.write_stage(&self.frames, None)
     }
 
@@ -386,15 +471,7 @@ impl UsdCacheWriter {
             return Err(UsdError::InvalidSettings { path: self.layout.stage.clone(), reason: format!("volume file {file:?} cannot be an asset path") });
         }
         let volume_sample = match (&self.volume, volume_file) {
-            (Some(volume), Some(file)) => {
-                let pad = Vec3::splat(volume.padding);
-                let (lo, hi) = objects.iter().flat_map(|o| o.positions).fold((Vec3::INFINITY, Vec3::NEG_INFINITY), |(lo, hi), &p| (lo.min(p), hi.max(p)));
-                let bounds = if lo.cmple(hi).all() { [lo - pad, hi + pad] } else { [Vec3::ZERO; 2] };
-                if !(bounds[0].is_finite() && bounds[1].is_finite()) {
-                    return Err(UsdError::NonFinite { path: self.layout.stage.clone(), object: volume.prim_name.clone(), attribute: "extent", index: 0, value: f32::INFINITY });
-                }
-                Some((frame, file.to_owned(), bounds))
-            }
+            (Some(volume), Some(file)) => Some((frame, file.to_owned(), volume_extent(volume, &self.layout.stage, objects.iter().flat_map(|o| o.positions))?)),
             _ => None,
         };
 
@@ -609,6 +686,49 @@ impl UsdCacheWriter {
         }
         Layer { metadata, prims: vec![world] }
     }
+}
+
+/// The volume's extent at a frame: the bounds of every object's `positions` expanded by the padding.
+fn volume_extent<'a>(volume: &VolumeSequence, stage: &Path, positions: impl Iterator<Item = &'a Vec3>) -> Result<[Vec3; 2], UsdError> {
+    let pad = Vec3::splat(volume.padding);
+    let (lo, hi) = positions.fold((Vec3::INFINITY, Vec3::NEG_INFINITY), |(lo, hi), &p| (lo.min(p), hi.max(p)));
+    let bounds = if lo.cmple(hi).all() { [lo - pad, hi + pad] } else { [Vec3::ZERO; 2] };
+    if !(bounds[0].is_finite() && bounds[1].is_finite()) {
+        return Err(UsdError::NonFinite { path: stage.to_path_buf(), object: volume.prim_name.clone(), attribute: "extent", index: 0, value: f32::INFINITY });
+    }
+    Ok(bounds)
+}
+
+/// The fields and the `(frame, .vdb file, extent)` samples of the volume `/World/<prim_name>` in the
+/// stage at `path` as [`volume_prim`] wrote them (file paths without the `./` it adds); none when
+/// there is no stage or no volume yet.
+fn volume_samples_on_disk(path: &Path, prim_name: &str) -> Result<(Vec<VolumeField>, Vec<VolumeSample>), UsdError> {
+    use crate::usd::FieldValue;
+    if !path.exists() {
+        return Ok((Vec::new(), Vec::new()));
+    }
+    let stage = crate::usd::read_layer(path).map_err(|e| UsdError::InvalidSettings { path: path.to_path_buf(), reason: format!("cannot read the stage back: {e}") })?;
+    let samples = |property: &str| match stage.field(property, "timeSamples") {
+        Some(FieldValue::TimeSamples(samples)) => samples.clone(),
+        _ => Vec::new(),
+    };
+    let extents = samples(&format!("/World/{prim_name}.extent"));
+    let mut out = Vec::new();
+    for (time, value) in samples(&format!("/World/{prim_name}/surface.filePath")) {
+        let Some(file) = value.as_str() else { continue };
+        let extent = extents.iter().find(|(t, _)| *t == time).and_then(|(_, e)| match e {
+            FieldValue::Vec3fs(v) if v.len() == 2 => Some([Vec3::from_array(v[0]), Vec3::from_array(v[1])]),
+            _ => None,
+        });
+        if let Some(extent) = extent {
+            out.push((time as i64, file.strip_prefix("./").unwrap_or(file).to_owned(), extent));
+        }
+    }
+    let volume = format!("/World/{prim_name}");
+    let is_volume = stage.field(&volume, "typeName").and_then(FieldValue::as_str) == Some("Volume");
+    let children = if is_volume { stage.prim_children(&volume) } else { Vec::new() };
+    let fields = [VolumeField::Surface, VolumeField::Temperature].into_iter().filter(|f| children.iter().any(|c| c == f.grid_name())).collect();
+    Ok((fields, out))
 }
 
 /// A `UsdVol.Volume` with a time-sampled `extent` and a `field:<grid>` relationship to one
