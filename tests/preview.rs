@@ -87,11 +87,36 @@ fn splat_sphere_silhouette_and_colour() {
 #[cfg(feature = "openvdb")]
 #[test]
 fn level_set_sphere_silhouette() {
-    use viscomelt_openvdb::LevelSet;
+    use viscomelt_openvdb::{LeafBuffer, LevelSet};
     let dir = temp_dir("levelset");
     let (centre, radius) = (Vec3::new(0.0, 0.0, 0.2), 0.08f32);
-    // One particle of the sphere's radius: ParticlesToLevelSet makes the sphere's exact distance field.
-    let (level_set, _) = LevelSet::from_particles(&[centre.to_array()], f64::from(radius), 0.004, 3.0).unwrap();
+    // The sphere's exact signed distance on the leaves its band (3 voxels) touches.
+    let (voxel, band) = (0.004f32, 3.0 * 0.004f32);
+    let reach = ((radius + band) / voxel / 8.0).ceil() as i32 + 1;
+    let centre_leaf = (centre / voxel / 8.0).floor().as_ivec3();
+    type OwnedLeaf = ([i32; 3], Box<[f32; 512]>, [u64; 8]);
+    let mut leaves: Vec<OwnedLeaf> = Vec::new();
+    for lx in -reach..=reach {
+        for ly in -reach..=reach {
+            for lz in -reach..=reach {
+                let origin = [8 * (centre_leaf.x + lx), 8 * (centre_leaf.y + ly), 8 * (centre_leaf.z + lz)];
+                let (mut values, mut active) = (Box::new([0.0f32; 512]), [0u64; 8]);
+                for (n, value) in values.iter_mut().enumerate() {
+                    let index = [origin[0] + (n >> 6) as i32, origin[1] + ((n >> 3) & 7) as i32, origin[2] + (n & 7) as i32];
+                    let phi = (Vec3::new(index[0] as f32, index[1] as f32, index[2] as f32) * voxel).distance(centre) - radius;
+                    *value = phi.clamp(-band, band);
+                    if phi.abs() < band {
+                        active[n / 64] |= 1 << (n % 64);
+                    }
+                }
+                if active.iter().any(|&word| word != 0) {
+                    leaves.push((origin, values, active));
+                }
+            }
+        }
+    }
+    let buffers: Vec<LeafBuffer<'_>> = leaves.iter().map(|(origin, values, active)| LeafBuffer { origin: *origin, values, active: *active }).collect();
+    let level_set = LevelSet::from_leaves(&buffers, f64::from(voxel), 3.0).unwrap();
     level_set.write(&dir.join("surface.0001.vdb")).unwrap();
     let stage = write_cache(&dir, &[centre], 0.01, 50.0, Some("surface.0001.vdb"));
     let cache = PointCache::open(&stage).unwrap();

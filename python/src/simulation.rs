@@ -407,7 +407,7 @@ impl Simulation {
     fn boundary_positions<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyArray2<f32>>> {
         let flat = self.with_sim(|sim| sim.boundary().position.iter().flat_map(|p| p.to_array()).collect::<Vec<f32>>())?;
         let rows = flat.len() / 3;
-        Ok(PyArray1::from_vec(py, flat).reshape([rows, 3])?)
+        PyArray1::from_vec(py, flat).reshape([rows, 3])
     }
 
     /// The last finished frame (1 at the start).

@@ -378,9 +378,12 @@ impl Drop for LevelSet {
 mod tests {
     use super::*;
 
+    /// A leaf's origin, values and active mask, owned.
+    type OwnedLeaf = ([i32; 3], Box<[f32; 512]>, [u64; 8]);
+
     /// The plane z = `height` (m) as a signed distance on the leaves of a 2 × 2 × 2 block of
     /// leaves at the origin, active within `band` (m) of the plane.
-    fn plane_leaves(voxel: f64, height: f64, band: f64) -> Vec<([i32; 3], Box<[f32; 512]>, [u64; 8])> {
+    fn plane_leaves(voxel: f64, height: f64, band: f64) -> Vec<OwnedLeaf> {
         let mut leaves = Vec::new();
         for lx in 0..2 {
             for ly in 0..2 {
@@ -403,7 +406,7 @@ mod tests {
         leaves
     }
 
-    fn buffers(leaves: &[([i32; 3], Box<[f32; 512]>, [u64; 8])]) -> Vec<LeafBuffer<'_>> {
+    fn buffers(leaves: &[OwnedLeaf]) -> Vec<LeafBuffer<'_>> {
         leaves.iter().map(|(origin, values, active)| LeafBuffer { origin: *origin, values, active: *active }).collect()
     }
 
