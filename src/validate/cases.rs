@@ -64,6 +64,13 @@ pub enum Case {
     DiffusionRate,
     /// V10: a Newtonian column of height 4 cm settles to p = ρ g (H − z).
     V10Rest,
+    /// A yield-stress cylinder H = D = 5 cm on the ground whose load stays under its yield
+    /// stress (τ0 = 600 Pa against ρ g H = 490 Pa, J = 1e6) does not move over 2 s.
+    HeapAtRest,
+    /// The same cylinder at τ0 = 50 Pa, K = 1 Pa·s, J = 1e4 slumps, stops and stays stopped:
+    /// the slump s' = (H − h)/H at t = 2 s against Pashias et al. 1996, and the height change over
+    /// the last second.
+    HeapSlump,
     /// Linear momentum of a ball with random velocities, no gravity and no colliders.
     Momentum,
     /// Angular momentum of a spinning ball (v = ω × x).
@@ -78,7 +85,7 @@ pub enum Case {
 
 impl Case {
     /// Every case, in report order.
-    pub const ALL: [Case; 19] = [
+    pub const ALL: [Case; 21] = [
         Case::H1Slab,
         Case::H2Cube,
         Case::H2Sphere,
@@ -93,6 +100,8 @@ impl Case {
         Case::V4Bingham,
         Case::DiffusionRate,
         Case::V10Rest,
+        Case::HeapAtRest,
+        Case::HeapSlump,
         Case::Momentum,
         Case::AngularMomentum,
         Case::RigidRotation,
@@ -117,6 +126,8 @@ impl Case {
             Case::V4Bingham => "v4-bingham",
             Case::DiffusionRate => "diffusion-rate",
             Case::V10Rest => "v10-rest",
+            Case::HeapAtRest => "heap-at-rest",
+            Case::HeapSlump => "heap-slump",
             Case::Momentum => "momentum",
             Case::AngularMomentum => "angular-momentum",
             Case::RigidRotation => "rigid-rotation",
@@ -142,6 +153,8 @@ impl Case {
             Case::V2GnfCouette => "steady GNF Couette, top wall at V0 = γ̇ L (γ̇ = 1e-3…1e3 1/s): |τ / τ(V0/L) − 1| of the interior shear stress (= the stress on the plate) against the flow curve; series per J",
             Case::DiffusionRate => "periodic sine waves, one explicit step: |measured rate / exact rate − 1| for the viscous shear wave and for heat (series)",
             Case::V10Rest => "column at rest after t > 10 √(H/g): |dp/dz / (−ρ g) − 1| over the interior (2.5 spacings from floor and surface)",
+            Case::HeapAtRest => "yield-stress cylinder under its yield stress (τ0 = 600 Pa > ρ g H = 490 Pa, J = 1e6): the largest particle displacement from t = 0.5 s to 2 s, / spacing",
+            Case::HeapSlump => "yield-stress slump (H = D = 5 cm, τ0 = 50 Pa, K = 1 Pa·s, J = 1e4, ground friction 0.5): |s' − s'_Pashias| at t = 2 s, s' = (H − h)/H with h the 98th percentile height within r < H/4; series \"rest\": the height change over the last second, / spacing",
             Case::Momentum => "|Σ m v − Σ m v0| / Σ m |v0| after 0.01 s of random velocities (0.1 m/s)",
             Case::AngularMomentum => "|L − L0| / |L0| after 0.01 s of a ball spinning at 5 rad/s",
             Case::RigidRotation => "|KE − KE0| / KE0 after 0.01 s of rigid rotation at J = 1e6",
@@ -177,6 +190,8 @@ impl Case {
             Case::V1Poiseuille | Case::V2Couette | Case::V2GnfCouette => vec![1e-4, 1e-3 / 15.0, 5e-5],
             Case::V4Bingham => vec![1e-3, 1e-2 / 15.0, 5e-4],
             Case::V10Rest => vec![0.004, 0.003333, 0.002857],
+            // 10, 14 and 18 particles across H = 5 cm.
+            Case::HeapAtRest | Case::HeapSlump => [10.0, 14.0, 18.0].iter().map(|n| HEAP_HEIGHT / n).collect(),
             Case::DiffusionRate => vec![1e-4 / 16.0, 1e-4 / 24.0, 1e-4 / 32.0],
             Case::Momentum | Case::AngularMomentum | Case::RigidRotation => vec![0.006, 0.005, 0.004],
             Case::Galilean => vec![0.008, 0.00667, 0.005],
@@ -202,6 +217,7 @@ impl Case {
                 vec![Variant::WCSPH_EXPLICIT, Variant::WCSPH_IMPLICIT, Variant::DFSPH_EXPLICIT, Variant::DFSPH_IMPLICIT, Variant::DFSPH_EXPLICIT_WEILER]
             }
             Case::RigidRotation => vec![Variant::WCSPH_IMPLICIT, Variant::DFSPH_IMPLICIT],
+            Case::HeapAtRest | Case::HeapSlump => vec![Variant::DFSPH_IMPLICIT, Variant::WCSPH_IMPLICIT],
         }
     }
 
@@ -221,6 +237,8 @@ impl Case {
             Case::DiffusionRate => (0.03, "second order in k·dx: at 16 spacings per wavelength a consistent three-point difference gives 4 sin²(k dx/2)/(k dx)² = 0.987 (heat measured 0.987), and the strain operator's rotation term, from the corrected gradient, lags its Laplacian part (measured 1.025, 1.012, 1.006 at 16, 24, 32 spacings)"),
             Case::V2Rheometer => (1e-3, "the corrected gradient is exact for a linear field; f32 positions and velocities"),
             Case::V10Rest => (0.35, "WCSPH: the interior pressure gradient is too steep by 30–33 % at 4 mm (10 layers), 13–14 % at 2.9 mm and 10 % at 2 mm (measured): the symmetric SPH gradient with a support of 2 spacings under-counts a linear field near the clamped surface"),
+            Case::HeapAtRest => (0.1, "the GNF plateau creeps at γ̇ = τ/η0 = 1e-6·ρ g H/Pa·s: a few µm over the interval, 1e-3 of a spacing; the bound is the issue's at-rest criterion"),
+            Case::HeapSlump => (0.05, "5 % of H: the slump of the regularised model with the discrete free surface and the ground friction against the ideal Bingham slump of Pashias et al. 1996 (s' = 0.472 at τ' = τ0/(ρ g H) = 0.102); the \"rest\" series' bound is 0.1 spacing"),
             Case::Momentum => (1e-5, "f32 round-off, as tests/conservation.rs"),
             Case::AngularMomentum => (1e-4, "f32 positions and a CG tolerance of 1e-6, as tests/conservation.rs"),
             Case::RigidRotation => (1e-3, "centrifugal expansion at Mach ω R / c ≈ 0.015 and f32 round-off"),
@@ -258,6 +276,8 @@ impl Case {
             Case::V4Bingham => v4_bingham(self, variant, level, spacing),
             Case::DiffusionRate => diffusion_rate(self, variant, level, spacing),
             Case::V10Rest => v10_rest(self, variant, level, spacing).map(|r| vec![r]),
+            Case::HeapAtRest => heap_at_rest(self, variant, level, spacing).map(|r| vec![r]),
+            Case::HeapSlump => heap_slump(self, variant, level, spacing),
             Case::Momentum => momentum(self, variant, level, spacing).map(|r| vec![r]),
             Case::AngularMomentum => angular_momentum(self, variant, level, spacing).map(|r| vec![r]),
             Case::RigidRotation => rigid_rotation(self, variant, level, spacing).map(|r| vec![r]),
@@ -794,6 +814,99 @@ friction = 1.0
     ];
     Ok(run.result(variant.label(), level, spacing, error, case.bound_for(variant), metrics))
 }
+
+/// Height and diameter of the heap cases' cylinder, m.
+const HEAP_HEIGHT: f64 = 0.05;
+/// The heap cases' material density, kg/m³.
+const HEAP_DENSITY: f64 = 1000.0;
+
+/// The heap cases' scene: a cylinder H = D = [`HEAP_HEIGHT`] of a GNF paste (K = 1 Pa·s, n = 1) on
+/// the ground (friction 0.5), 2 s at 24 fps.
+fn heap_scene(case: Case, spacing: f64, yield_stress: f64, jump: f64) -> Result<Scene, ValidateError> {
+    let radius = 0.5 * HEAP_HEIGHT;
+    let text = format!(
+        r#"
+[scene]
+particle_spacing = {spacing}
+fps = 24
+frames = 48
+[[material]]
+name = "paste"
+density = {HEAP_DENSITY}
+yield_stress = {yield_stress}
+consistency = 1.0
+power_index = 1.0
+jump_solid = {jump}
+jump_liquid = {jump}
+[[object]]
+name = "cylinder"
+material = "paste"
+primitive = {{ cylinder = {{ base = [0.0, 0.0, 0.0], axis = "Z", radius = {radius}, height = {HEAP_HEIGHT} }} }}
+[[collider]]
+ground = {{ height = 0.0 }}
+friction = 0.5
+"#
+    );
+    parse_scene(case.name(), &text)
+}
+
+/// The heap's height h: the 98th percentile of the particle heights within r < H/4 of the axis
+/// (a percentile, so one particle on top does not decide it), m.
+fn heap_height(p: &crate::sim::Particles) -> f64 {
+    let core = 0.25 * HEAP_HEIGHT as f32;
+    let mut heights: Vec<f32> = (0..p.len()).filter(|&i| p.position[i].truncate().length() < core).map(|i| p.position[i].z).collect();
+    heights.sort_by(f32::total_cmp);
+    heights.get((heights.len() as f64 * 0.98) as usize).or(heights.last()).map_or(f64::NAN, |&z| f64::from(z))
+}
+
+fn heap_at_rest(case: Case, variant: Variant, level: usize, spacing: f64) -> Result<CaseResult, ValidateError> {
+    let mut run = Runner::new(case.name(), heap_scene(case, spacing, 600.0, 1e6)?, variant)?;
+    let mut start = Vec::new();
+    let mut moved = 0.0f64;
+    while !run.sim.finished() {
+        run.frame()?;
+        let p = run.sim.particles();
+        if start.is_empty() && run.sim.clock().time >= 0.5 - 1e-9 {
+            start = p.position.clone();
+        } else if !start.is_empty() {
+            let largest = (0..p.len()).map(|i| p.position[i].distance(start[i])).fold(0.0f32, f32::max);
+            moved = moved.max(f64::from(largest));
+        }
+    }
+    let stats = run.sim.frame_stats().clone();
+    let error = ErrorNorms::scalar(moved / spacing);
+    let metrics = vec![Metric::against("largest displacement after 0.5 s / spacing", moved / spacing, 0.0), Metric::measured("max|v| at 2 s, m/s", stats.max_speed)];
+    Ok(run.result(variant.label(), level, spacing, error, case.bound_for(variant), metrics))
+}
+
+fn heap_slump(case: Case, variant: Variant, level: usize, spacing: f64) -> Result<Vec<CaseResult>, ValidateError> {
+    let yield_stress = 50.0;
+    let mut run = Runner::new(case.name(), heap_scene(case, spacing, yield_stress, 1e4)?, variant)?;
+    let mut height_at_one_second = f64::NAN;
+    while !run.sim.finished() {
+        run.frame()?;
+        if height_at_one_second.is_nan() && run.sim.clock().time >= 1.0 - 1e-9 {
+            height_at_one_second = heap_height(run.sim.particles());
+        }
+    }
+    let height = heap_height(run.sim.particles());
+    let slump = (HEAP_HEIGHT - height) / HEAP_HEIGHT;
+    let reference = exact::pashias_slump(yield_stress / (HEAP_DENSITY * 9.81 * HEAP_HEIGHT));
+    let stats = run.sim.frame_stats().clone();
+    let change = (height - height_at_one_second).abs() / spacing;
+    let metrics = vec![
+        Metric::against("s' at 2 s", slump, reference),
+        Metric::against("height change over the last second / spacing", change, 0.0),
+        Metric::measured("max|v| at 2 s, m/s", stats.max_speed),
+    ];
+    let label = variant.label();
+    let slump_result = run.result(label.clone(), level, spacing, ErrorNorms::scalar((slump - reference).abs()), case.bound_for(variant), metrics.clone());
+    let rest_result = run.result(format!("{label}, rest"), level, spacing, ErrorNorms::scalar(change), HEAP_REST_BOUND, metrics);
+    Ok(vec![slump_result, rest_result])
+}
+
+/// A stopped heap's height may change by at most this many spacings over the last second.
+const HEAP_REST_BOUND: f64 = 0.1;
 
 /// Slope b of the least-squares line y = a + b x through `points` (NaN for fewer than two
 /// distinct x, so that it can never pass a bound).
