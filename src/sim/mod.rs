@@ -3,7 +3,6 @@
 //! its own module whose doc says what it reads, what it writes and which paper it follows.
 
 pub mod coincident;
-pub mod coupling;
 pub mod density;
 pub mod domain;
 pub mod dfsph;

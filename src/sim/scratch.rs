@@ -2,7 +2,6 @@
 
 use glam::Vec3;
 
-use super::coupling::CouplingScratch;
 use super::dfsph::DfsphScratch;
 use super::implicit_heat::HeatSolverScratch;
 use super::implicit_viscosity::ViscositySolverScratch;
@@ -47,8 +46,6 @@ pub struct Scratch {
     pub viscosity_solver: super::implicit_viscosity::ViscositySolverScratch,
     /// DFSPH pair gradients, factors and κ.
     pub dfsph: DfsphScratch,
-    /// The coupled pressure–viscosity solve's vectors (DFSPH with implicit viscosity).
-    pub coupling: CouplingScratch,
     /// This step's rigid clusters.
     pub rigid: RigidClusters,
     /// State at the start of the step, to redo it with a smaller dt.
@@ -85,9 +82,6 @@ impl Scratch {
         }
         if methods.dfsph {
             bytes += DfsphScratch::BYTES_PER_PARTICLE;
-            if methods.implicit_viscosity {
-                bytes += CouplingScratch::BYTES_PER_PARTICLE;
-            }
         }
         if methods.rigid {
             bytes += RigidClusters::BYTES_PER_PARTICLE;

@@ -13,7 +13,6 @@ use super::heat::{self, HeatTerms};
 use super::integrate;
 use super::kernel::Kernel;
 use super::material::Material;
-use super::coupling;
 use super::dfsph::{self, PressureControl};
 use super::neighbours::{Neighbourhood, SpatialGrid, find_neighbours, morton_order};
 use super::particles::{Boundary, Particles};
@@ -27,7 +26,7 @@ use super::view::{BoundaryView, FluidView};
 use super::viscosity::{self, ViscousTerms};
 use super::domain::Periodicity;
 use super::implicit_heat;
-use super::implicit_viscosity::SolveControl;
+use super::implicit_viscosity::{self, SolveControl};
 use super::density;
 use super::coincident;
 
@@ -594,7 +593,10 @@ impl Simulation {
 
     /// Times `work` as `stage`.
     fn timed<T>(times: &mut StageTimes, stage: Stage, work: impl FnOnce() -> T) -> T {
-        times.time(stage, work)
+        let started = Instant::now();
+        let result = work();
+        times.add(stage, started.elapsed().as_secs_f64());
+        result
     }
 
     /// One step of at most `remaining` seconds: returns (dt taken, retries, whether it landed on
@@ -925,7 +927,6 @@ impl Simulation {
             predicted_velocity,
             viscosity_solver,
             dfsph: dfsph_scratch,
-            coupling: coupling_scratch,
             rigid,
             fixed_rows,
             heat_rate,
@@ -966,31 +967,28 @@ impl Simulation {
                         rigid.apply_wall_friction(fluid, walls, terms, step, &mut particles.velocity);
                     });
                 }
-                let viscosity_control = viscosity_control(step);
-                let density_step = dfsph::DensityStep { density, rigid, dt: step, control: settings.pressure_control };
-                if implicit_viscosity && dfsph {
-                    let coupled = coupling::CoupledStep { density, rigid, held, terms, pressure_control: settings.pressure_control, viscosity_control };
-                    let state = coupling::SolveState {
-                        pressure: &mut *pressure,
-                        viscous_acceleration: &mut *viscous_acceleration,
-                        predicted_velocity: &mut *predicted_velocity,
-                        dfsph: &mut *dfsph_scratch,
-                        viscosity_solver: &mut *viscosity_solver,
-                        coupling: &mut *coupling_scratch,
-                        times: &mut *times,
-                    };
-                    let report = coupling::solve(fluid, walls, coupled, &mut particles.velocity, state);
-                    counters.pressure_iterations += report.pressure_iterations;
-                    counters.cg_iterations += report.cg_iterations;
-                    counters.density_solve_error = counters.density_solve_error.max(report.density_error);
-                } else if implicit_viscosity {
+                if implicit_viscosity {
                     let report = Self::timed(times, Stage::ViscositySolve, || {
-                        let state = coupling::ViscousState { viscous_acceleration: &mut *viscous_acceleration, predicted_velocity: &mut *predicted_velocity, solver: &mut *viscosity_solver };
-                        coupling::solve_viscosity(fluid, walls, terms, viscosity_control, &mut particles.velocity, state)
+                        predicted_velocity.clone_from(&particles.velocity);
+                        viscous_acceleration.resize(particles.velocity.len(), Vec3::ZERO);
+                        // Warm start: v* plus the previous step's viscous change, on the fluid rows.
+                        particles.velocity.par_iter_mut().zip(viscous_acceleration.par_iter()).enumerate().for_each(|(i, (v, previous))| {
+                            if !terms.is_rigid(i) {
+                                *v += step * *previous;
+                            }
+                        });
+                        implicit_viscosity::solve(fluid, walls, terms, viscosity_control(step), predicted_velocity, &mut particles.velocity, viscosity_solver)
                     });
                     counters.cg_iterations += report.iterations;
-                } else if dfsph {
-                    let report = Self::timed(times, Stage::Pressure, || dfsph::solve_density(fluid, walls, density_step, &mut particles.velocity, pressure, dfsph_scratch));
+                    viscous_acceleration
+                        .par_iter_mut()
+                        .enumerate()
+                        .for_each(|(i, a)| *a = (particles.velocity[i] - predicted_velocity[i]) / step);
+                }
+                if dfsph {
+                    let report = Self::timed(times, Stage::Pressure, || {
+                        dfsph::solve_density(fluid, walls, dfsph::DensityStep { density, rigid, dt: step, control: settings.pressure_control }, &mut particles.velocity, pressure, dfsph_scratch)
+                    });
                     counters.pressure_iterations += report.iterations;
                     counters.density_solve_error = counters.density_solve_error.max(report.error);
                 }

@@ -79,14 +79,6 @@ impl StageTimes {
         *slot = Some(slot.unwrap_or(0.0) + seconds);
     }
 
-    /// Runs `work`, adding its wall time to `stage`.
-    pub fn time<T>(&mut self, stage: Stage, work: impl FnOnce() -> T) -> T {
-        let started = std::time::Instant::now();
-        let result = work();
-        self.add(stage, started.elapsed().as_secs_f64());
-        result
-    }
-
     /// Marks a stage as running (so it is listed with 0 s rather than `off`).
     pub fn enable(&mut self, stage: Stage) {
         self.seconds[stage as usize].get_or_insert(0.0);
