@@ -36,7 +36,7 @@ pub struct RunSummary {
     pub particles: usize,
     /// Boundary particles.
     pub boundary_particles: usize,
-    /// Frames written (frame 1 included).
+    /// Frames in the run (frame 1 included); `last_frame.frame` is the last one written.
     pub frames: u32,
     /// Steps taken.
     pub steps: u64,
@@ -96,11 +96,33 @@ pub fn setup_notes(scene: &Scene, simulation: &Simulation) -> Vec<String> {
                 100.0 * report.ambiguous_fraction[i]
             ));
         }
+        let name = &object.name;
+        if report.reoriented[i] > 0 {
+            notes.push(format!(
+                "object {name:?}: {} triangles faced the other way from the rest of their shell \
+                 and were flipped",
+                report.reoriented[i]
+            ));
+        }
+        let covered = report.covered[i];
+        if covered.by_objects > 0 {
+            notes.push(format!(
+                "object {name:?}: {} particles started inside an earlier object and were left out",
+                covered.by_objects
+            ));
+        }
+        if covered.by_colliders > 0 {
+            notes.push(format!(
+                "object {name:?}: {} particles started inside a collider and were left out",
+                covered.by_colliders
+            ));
+        }
     }
     if let Some(heat) = simulation.settings().heat
         && heat.time_scale != 1.0
     {
-        notes.push(format!("thermal.time_scale = {}: heat flows {}× faster than physical", heat.time_scale, heat.time_scale));
+        let scale = heat.time_scale;
+        notes.push(format!("thermal.time_scale = {scale}: heat flows {scale}× faster than physical"));
     }
     notes
 }

@@ -18,6 +18,7 @@ use glam::Vec3;
 use rayon::prelude::*;
 
 use super::rigid::RigidClusters;
+use super::sum::ordered_sum_mut;
 use super::view::{BoundaryView, FluidView};
 
 /// A particle needs this many neighbours (fluid and boundary) before the divergence solve
@@ -146,16 +147,12 @@ pub fn solve_divergence(
         let DfsphScratch { fluid_gradient, wall_gradient, factor, kappa, .. } = &mut *scratch;
         let pairs = Pairs { fluid, boundary, fluid_gradient, wall_gradient };
         let velocity_now = &*velocity;
-        let error_sum: f64 = kappa
-            .par_iter_mut()
-            .enumerate()
-            .map(|(i, k)| {
-                let crowded = fluid.neighbours.of(i).len() + boundary.neighbours.of(i).len() >= MIN_NEIGHBOURS_FOR_DIVERGENCE;
-                let rate = if crowded { density_rate(pairs, velocity_now, i).max(0.0) } else { 0.0 };
-                *k = rate / dt * factor[i];
-                f64::from(dt * rate / fluid.rest_density[i])
-            })
-            .sum();
+        let error_sum = ordered_sum_mut(kappa, |i, k| {
+            let crowded = fluid.neighbours.of(i).len() + boundary.neighbours.of(i).len() >= MIN_NEIGHBOURS_FOR_DIVERGENCE;
+            let rate = if crowded { density_rate(pairs, velocity_now, i).max(0.0) } else { 0.0 };
+            *k = rate / dt * factor[i];
+            f64::from(dt * rate / fluid.rest_density[i])
+        });
         report.error = (error_sum / fluid.len().max(1) as f64) as f32;
         if report.error <= control.divergence_tolerance || report.iterations >= control.max_iterations {
             return report;
@@ -216,20 +213,15 @@ pub fn solve_density(
         let DfsphScratch { fluid_gradient, wall_gradient, factor, kappa, kappa_sum, gain } = &mut *scratch;
         let pairs = Pairs { fluid, boundary, fluid_gradient, wall_gradient };
         let velocity_now = &*velocity;
-        let error_sum: f64 = kappa
-            .par_iter_mut()
-            .zip(kappa_sum.par_iter_mut())
-            .enumerate()
-            .map(|(i, (k, total))| {
-                let predicted = density[i] + dt * density_rate(pairs, velocity_now, i);
-                let rest = fluid.rest_density[i];
-                let target = rest.max(density[i] - MAX_COMPRESSION_REMOVED_PER_STEP * rest);
-                let compression = (predicted - target).max(0.0);
-                *k = compression * inverse_dt_squared * factor[i];
-                *total += *k;
-                f64::from(compression / fluid.rest_density[i])
-            })
-            .sum();
+        let error_sum = ordered_sum_mut(kappa, |i, k| {
+            let predicted = density[i] + dt * density_rate(pairs, velocity_now, i);
+            let rest = fluid.rest_density[i];
+            let target = rest.max(density[i] - MAX_COMPRESSION_REMOVED_PER_STEP * rest);
+            let compression = (predicted - target).max(0.0);
+            *k = compression * inverse_dt_squared * factor[i];
+            f64::from(compression / fluid.rest_density[i])
+        });
+        kappa_sum.par_iter_mut().zip(kappa.par_iter()).for_each(|(total, k)| *total += *k);
         report.error = (error_sum / fluid.len().max(1) as f64) as f32;
         let converged = report.error <= control.density_tolerance && report.iterations >= MIN_DENSITY_ITERATIONS;
         if converged || report.iterations >= control.max_iterations {

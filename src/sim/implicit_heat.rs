@@ -27,6 +27,7 @@
 use rayon::prelude::*;
 
 use super::heat::{self, HeatTerms};
+use super::sum::ordered_sum;
 use super::view::{BoundaryView, FluidView};
 use super::viscosity::PAIR_REGULARISATION;
 
@@ -152,7 +153,7 @@ fn apply(fluid: FluidView<'_>, scratch_parts: (&[f64], &[f64], &[f64]), thermal_
 }
 
 fn dot(a: &[f64], b: &[f64]) -> f64 {
-    a.par_iter().zip(b.par_iter()).map(|(x, y)| x * y).sum()
+    ordered_sum(a.len(), |i| a[i] * b[i])
 }
 
 /// The size of one implicit heat step.

@@ -15,6 +15,7 @@
 use glam::{Mat3, Vec3};
 use rayon::prelude::*;
 
+use super::sum::ordered_sum;
 use super::view::{BoundaryView, FluidView};
 use super::viscosity::{self, ViscousTerms};
 use crate::scene::ViscousOperator;
@@ -151,7 +152,7 @@ fn apply(fluid: FluidView<'_>, boundary: BoundaryView<'_>, terms: ViscousTerms<'
 
 /// Mass-weighted dot product Σ mᵢ aᵢ·bᵢ in f64.
 fn dot(mass: &[f32], a: &[Vec3], b: &[Vec3]) -> f64 {
-    (0..a.len()).into_par_iter().map(|i| f64::from(mass[i]) * f64::from(a[i].dot(b[i]))).sum()
+    ordered_sum(a.len(), |i| f64::from(mass[i]) * f64::from(a[i].dot(b[i])))
 }
 
 /// Step size and stopping rule of a solve.
@@ -204,7 +205,7 @@ pub fn solve(
     let mut residual_norm = dot(mass, residual, residual).sqrt();
     // The scale of the fluid rows' right-hand side; where it vanishes (fluid at rest beside a
     // moving rigid body) the first residual sets it.
-    let free_rhs_norm = (0..n).into_par_iter().filter(|&i| !is_fixed(i)).map(|i| f64::from(mass[i]) * f64::from(rhs[i].length_squared())).sum::<f64>().sqrt();
+    let free_rhs_norm = ordered_sum(n, |i| if is_fixed(i) { 0.0 } else { f64::from(mass[i]) * f64::from(rhs[i].length_squared()) }).sqrt();
     let rhs_norm = if free_rhs_norm > 0.0 { free_rhs_norm } else { residual_norm };
     if rhs_norm == 0.0 {
         return SolveReport::default();

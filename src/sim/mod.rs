@@ -22,6 +22,7 @@ pub mod rheology;
 pub mod scratch;
 pub mod setup;
 pub mod stats;
+pub mod sum;
 pub mod timestep;
 pub mod view;
 pub mod viscosity;

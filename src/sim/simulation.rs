@@ -21,6 +21,7 @@ use super::rigid::RigidCriterion;
 use super::scratch::Scratch;
 use super::setup::{self, Containment};
 use super::stats::{FrameStats, Stage, StageTimes};
+use super::sum::ordered_sum;
 use super::timestep::{self, StepLimits};
 use super::view::{BoundaryView, FluidView};
 use super::viscosity::{self, ViscousTerms};
@@ -574,8 +575,8 @@ impl Simulation {
         stats.rigid_particles = self.scratch.rigid.rigid_count();
         stats.rigid_clusters = self.scratch.rigid.cluster_count();
         stats.max_speed = p.velocity.par_iter().map(|v| f64::from(v.length())).reduce(|| 0.0, f64::max);
-        stats.kinetic_energy = (0..p.len()).into_par_iter().map(|i| 0.5 * f64::from(p.mass[i]) * f64::from(p.velocity[i].length_squared())).sum();
-        stats.potential_energy = (0..p.len()).into_par_iter().map(|i| -f64::from(p.mass[i]) * f64::from(gravity.dot(p.position[i]))).sum();
+        stats.kinetic_energy = ordered_sum(p.len(), |i| 0.5 * f64::from(p.mass[i]) * f64::from(p.velocity[i].length_squared()));
+        stats.potential_energy = ordered_sum(p.len(), |i| -f64::from(p.mass[i]) * f64::from(gravity.dot(p.position[i])));
         let total_mass: f64 = p.mass.iter().map(|&m| f64::from(m)).sum();
         let melt = self.melt_fraction();
         stats.melted_fraction = (0..p.len()).map(|i| f64::from(p.mass[i]) * f64::from(melt[i])).sum::<f64>() / total_mass.max(f64::MIN_POSITIVE);
