@@ -263,6 +263,10 @@ def test_ctrl_c_during_advance_frame_raises_keyboard_interrupt_within_a_substep(
     child = tmp_path / "child.py"
     child.write_text(CHILD)
     scene = block_scene(tmp_path, fps=2)
+    # 1,000 substeps a frame, so the frame outlasts the 0.3 s before the signal however fast the
+    # machine (at the default 5 ms cap the block at rest took about that long and the signal
+    # sometimes landed in the next frame).
+    scene.write_text(scene.read_text() + "\n[solver]\nmax_dt = 0.0005\n")
     proc = subprocess.Popen([sys.executable, str(child), str(scene)], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=REPO)
     assert proc.stdout is not None
     line = proc.stdout.readline()

@@ -70,12 +70,16 @@ def test_concurrent_surface_tasks_leave_the_runs_outputs(viscomelt_bin: Path, me
     assert validate_stage(out / "melt.usda") == []
 
 
-def test_flags_instead_of_the_scene_give_the_same_level_set(viscomelt_bin: Path, melt_reference: Path, unsurfaced: Path, tmp_path: Path) -> None:
-    # resume_melt.toml asks for the defaults and a temperature grid: the same from flags alone, with the
-    # spacing and stage settings read from the cache.
+def test_flags_instead_of_the_scene_outputs_give_the_same_level_set(viscomelt_bin: Path, melt_reference: Path, unsurfaced: Path, tmp_path: Path) -> None:
+    # resume_melt.toml asks for the defaults and a temperature grid: the same from flags, with a scene
+    # that has no [output] vdb or mesh. The scene is still needed for its colliders, where the in-run
+    # export clips the level set: the cache does not record them (README, `surface`).
+    text = SCENE.read_text()
+    scene = tmp_path / "no_outputs.toml"
+    scene.write_text("\n".join(line for line in text.splitlines() if not line.startswith(("vdb =", "mesh ="))) + "\n")
     cache = copy_tree(unsurfaced, tmp_path / "cache")
     out = tmp_path / "vdb"
-    run_cli(viscomelt_bin, "surface", cache / "melt.usda", "--frames", "7", "--out", out, "--vdb", "surface.####.vdb", "--temperature", "--quiet")
+    run_cli(viscomelt_bin, "surface", cache / "melt.usda", "--frames", "7", "--scene", scene, "--out", out, "--vdb", "surface.####.vdb", "--temperature", "--quiet")
     assert (out / "surface.0007.vdb").read_bytes() == (melt_reference / "surface.0007.vdb").read_bytes()
     assert sorted(p.name for p in out.iterdir()) == ["surface.0007.vdb"]
     # The cache's stage names the file, by its absolute path since it lies elsewhere.
