@@ -5,12 +5,18 @@
 //! issue 12: ours no slower than splashsurf per frame.
 
 use std::io::Write;
-use std::path::{Path, PathBuf};
+use std::path::Path;
+#[cfg(feature = "openvdb")]
+use std::path::PathBuf;
+#[cfg(feature = "openvdb")]
 use std::time::Instant;
 
 use serde::Serialize;
 
-use super::process::{self, PeakMemory};
+use super::process::PeakMemory;
+#[cfg(feature = "openvdb")]
+use super::process;
+#[cfg(feature = "openvdb")]
 use crate::Error;
 
 /// Particle spacing of the level-set benchmarks, m.
@@ -82,6 +88,7 @@ pub struct SplashsurfRun {
 
 /// Runs `binary reconstruct input SPLASHSURF_ARGUMENTS -o output`; returns the command line, wall and
 /// CPU seconds (from the children's resource usage).
+#[cfg(feature = "openvdb")]
 fn run_splashsurf(binary: &Path, input: &Path, output: &Path) -> std::io::Result<(String, f64, f64)> {
     let mut command = std::process::Command::new(binary);
     command.arg("reconstruct").arg(input).args(SPLASHSURF_ARGUMENTS).arg("-o").arg(output);
@@ -97,6 +104,7 @@ fn run_splashsurf(binary: &Path, input: &Path, output: &Path) -> std::io::Result
 }
 
 /// The cell count of a legacy VTK file's `CELLS n size` line, where it can be read.
+#[cfg(feature = "openvdb")]
 fn vtk_cells(path: &Path) -> Option<usize> {
     let bytes = std::fs::read(path).ok()?;
     let at = bytes.windows(6).position(|w| w == b"CELLS ")?;

@@ -4,8 +4,12 @@ use rayon::prelude::*;
 
 use super::view::{BoundaryView, FluidView};
 
-/// ρᵢ = mᵢ W(0) + Σⱼ mⱼ W(xᵢ − xⱼ) + Σᵦ ρ0ᵢ Vᵦ W(xᵢ − xᵦ)  (Akinci et al. 2012, eq. 6, with
-/// ψᵦ = ρ0 Vᵦ).
+/// ρᵢ = mᵢ (W(0) + Σⱼ W(xᵢ − xⱼ)) + Σᵦ ρ0ᵢ Vᵦ W(xᵢ − xᵦ): the particle's own mass times its
+/// number density (Solenthaler & Pajarola 2008, eq. 5), so that a particle beside a denser or
+/// lighter material keeps its own rest density where the usual Σⱼ mⱼ Wᵢⱼ would count the
+/// neighbours' masses (too dense on the light side of an interface, too light on the heavy
+/// side: the two push apart). With one material the two sums are the same. The boundary term is
+/// Akinci et al. 2012, eq. 6, with ψᵦ = ρ0 Vᵦ.
 ///
 /// Reads positions, masses, rest densities and neighbours of `fluid`, positions and volumes of
 /// `boundary`; writes `density` (kg/m³). Returns the smallest distance between two fluid
@@ -25,7 +29,7 @@ pub fn compute_density(fluid: FluidView<'_>, boundary: BoundaryView<'_>, density
             for &j in fluid.neighbours.of(i) {
                 let distance = fluid.offset(xi, j as usize).length();
                 closest = closest.min(distance);
-                sum += fluid.mass[j as usize] * kernel.value(distance);
+                sum += fluid.mass[i] * kernel.value(distance);
             }
             let mut walls = 0.0;
             for &b in boundary.neighbours.of(i) {

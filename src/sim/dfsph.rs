@@ -5,10 +5,15 @@
 //! Algorithm 2) makes Dρ/Dt = 0 at the start of the step, and the constant-density solve
 //! (Algorithm 3) makes the density predicted at the end of the step equal the rest density.
 //! Both are Jacobi iterations on the same pair form as the WCSPH pressure force,
-//! Δvᵢ = −dt Σⱼ mⱼ (κᵢ + κⱼ) ∇Wᵢⱼ − dt κᵢ Σᵦ ρ0ᵢ Vᵦ ∇Wᵢᵦ (κ = p/ρ², Akinci boundary),
-//! so every correction conserves linear and angular momentum between fluid particles. The
-//! stiffness factor of particle i is αᵢ = 1/(|Σⱼ mⱼ∇Wᵢⱼ + Σᵦ ρ0ᵢVᵦ∇Wᵢᵦ|² + Σⱼ |mⱼ∇Wᵢⱼ|²)
-//! (Bender & Koschier 2017, eq. 9, with the Akinci boundary in the first sum), the
+//! Δvᵢ = −dt Σⱼ mⱼ (rᵢⱼ κᵢ + κⱼ/rᵢⱼ) ∇Wᵢⱼ − dt κᵢ Σᵦ ρ0ᵢ Vᵦ ∇Wᵢᵦ (κ = p/ρ², rᵢⱼ = mᵢ/mⱼ, Akinci
+//! boundary), so every correction conserves linear and angular momentum between fluid
+//! particles: mᵢΔvᵢ from j is −dt (mᵢ²κᵢ + mⱼ²κⱼ) ∇Wᵢⱼ. The density is the number-density one
+//! ([`super::density`]), Dρᵢ/Dt = mᵢ Σⱼ (vᵢ − vⱼ)·∇Wᵢⱼ, and the pair form is its consistent
+//! pressure force (Solenthaler & Pajarola 2008), so materials of different density in contact
+//! feel no spurious interface pressure; with equal masses every rᵢⱼ is 1 and this is Bender &
+//! Koschier's form. The stiffness factor of particle i is
+//! αᵢ = 1/(|Σⱼ rᵢⱼ mⱼ∇Wᵢⱼ + Σᵦ ρ0ᵢVᵦ∇Wᵢᵦ|² + Σⱼ rᵢⱼ³ |mⱼ∇Wᵢⱼ|²) (Bender & Koschier 2017, eq. 9,
+//! with the Akinci boundary in the first sum and the mass ratios of the pair form), the
 //! response of ρᵢ to its own κᵢ when the neighbours' κ are held.
 //!
 //! Because the step is limited by the flow speed rather than a sound speed, a slow melt takes
@@ -77,7 +82,7 @@ pub struct DfsphScratch {
     kappa: Vec<f32>,
     /// Σ κᵢ of the constant-density solve: pᵢ = ρᵢ² Σ κᵢ.
     kappa_sum: Vec<f32>,
-    /// Gain on each particle's own κ ([`RigidClusters::pressure_gain`]).
+    /// Gain on each particle's push against the colliders ([`RigidClusters::pressure_gain`]).
     gain: Vec<f32>,
 }
 
@@ -119,8 +124,13 @@ pub fn prepare(fluid: FluidView<'_>, boundary: BoundaryView<'_>, scratch: &mut D
     scratch.factor.par_iter_mut().enumerate().for_each(|(i, alpha)| {
         let row = fluid.neighbours.row(fluid_gradient, i);
         let walls = boundary.neighbours.row(wall_gradient, i);
-        let sum: Vec3 = row.iter().chain(walls).copied().sum();
-        let squares: f32 = row.iter().map(|g| g.length_squared()).sum();
+        let (mut sum, mut squares) = (Vec3::ZERO, 0.0f32);
+        for (g, &j) in row.iter().zip(fluid.neighbours.of(i)) {
+            let ratio = fluid.mass_ratio(i, j as usize);
+            sum += ratio * *g;
+            squares += ratio * ratio * ratio * g.length_squared();
+        }
+        let sum = sum + walls.iter().copied().sum::<Vec3>();
         let denominator = sum.length_squared() + squares;
         *alpha = if denominator > 0.0 { 1.0 / denominator } else { 0.0 };
     });
@@ -190,9 +200,9 @@ struct Pairs<'a> {
 /// pressure it applied, pᵢ = ρᵢ² Σ κᵢ, goes to `pressure`.
 ///
 /// Rigid clusters take part as fluid whose velocities are projected onto their rigid motion
-/// after every iteration, with their own κ raised by [`RigidClusters::pressure_gain`], so a
-/// frozen body landing on the ground is stopped as a whole, not one particle layer per
-/// iteration.
+/// after every iteration, with their push against the colliders raised by
+/// [`RigidClusters::pressure_gain`], so a frozen body landing on the ground is stopped as a
+/// whole, not one particle layer per iteration.
 ///
 /// Reads `fluid`, `boundary`, `density` (start of step), `rigid`, the prepared `scratch`;
 /// writes `velocity` and `pressure` (Pa).
@@ -242,41 +252,39 @@ pub fn solve_density(
     }
 }
 
-/// Dρᵢ/Dt = Σⱼ mⱼ (vᵢ − vⱼ)·∇Wᵢⱼ + Σᵦ ρ0ᵢ Vᵦ vᵢ·∇Wᵢᵦ (colliders at rest).
+/// Dρᵢ/Dt = Σⱼ rᵢⱼ mⱼ (vᵢ − vⱼ)·∇Wᵢⱼ + Σᵦ ρ0ᵢ Vᵦ vᵢ·∇Wᵢᵦ (rᵢⱼ = mᵢ/mⱼ: the rate of the
+/// number-density sum; colliders at rest).
 #[inline]
 fn density_rate(pairs: Pairs<'_>, velocity: &[Vec3], i: usize) -> f32 {
     let Pairs { fluid, boundary, fluid_gradient, wall_gradient } = pairs;
     let vi = velocity[i];
     let mut rate = 0.0;
     for (g, &j) in fluid.neighbours.row(fluid_gradient, i).iter().zip(fluid.neighbours.of(i)) {
-        rate += (vi - velocity[j as usize]).dot(*g);
+        rate += fluid.mass_ratio(i, j as usize) * (vi - velocity[j as usize]).dot(*g);
     }
     let wall: Vec3 = boundary.neighbours.row(wall_gradient, i).iter().copied().sum();
     rate + vi.dot(wall)
 }
 
-/// vᵢ −= dt (Σⱼ (gᵢκᵢ + κⱼ) mⱼ∇Wᵢⱼ + gᵢκᵢ Σᵦ ρ0ᵢVᵦ∇Wᵢᵦ): gather-style, each particle reads
-/// the neighbours' κ and writes only its own velocity. The gains gᵢ (empty: all 1) scale a
-/// particle's own κ only, so neighbours feel the unscaled pressure.
-fn correct(
-    pairs: Pairs<'_>,
-    kappa: &[f32],
-    gain: &[f32],
-    dt: f32,
-    velocity: &mut [Vec3],
-) {
+/// vᵢ −= dt (Σⱼ (rᵢⱼκᵢ + κⱼ/rᵢⱼ) mⱼ∇Wᵢⱼ + gᵢκᵢ Σᵦ ρ0ᵢVᵦ∇Wᵢᵦ), rᵢⱼ = mᵢ/mⱼ: gather-style, each
+/// particle reads the neighbours' κ and writes only its own velocity. The gains gᵢ (empty: all
+/// one) scale the push of the colliders only: a fluid pair keeps the same κ on both sides, so the
+/// push between particles (and between bodies) stays antisymmetric and conserves momentum.
+fn correct(pairs: Pairs<'_>, kappa: &[f32], wall_gain: &[f32], dt: f32, velocity: &mut [Vec3]) {
     let Pairs { fluid, boundary, fluid_gradient, wall_gradient } = pairs;
     velocity.par_iter_mut().enumerate().for_each(|(i, v)| {
-        let ki = if gain.is_empty() { kappa[i] } else { gain[i] * kappa[i] };
+        let ki = kappa[i];
+        let wall_ki = if wall_gain.is_empty() { ki } else { wall_gain[i] * ki };
         let mut push = Vec3::ZERO;
         for (g, &j) in fluid.neighbours.row(fluid_gradient, i).iter().zip(fluid.neighbours.of(i)) {
             let kj = kappa[j as usize];
             if ki != 0.0 || kj != 0.0 {
-                push += (ki + kj) * *g;
+                let ratio = fluid.mass_ratio(i, j as usize);
+                push += (ratio * ki + kj / ratio) * *g;
             }
         }
         if ki != 0.0 {
-            push += ki * boundary.neighbours.row(wall_gradient, i).iter().copied().sum::<Vec3>();
+            push += wall_ki * boundary.neighbours.row(wall_gradient, i).iter().copied().sum::<Vec3>();
         }
         *v -= dt * push;
     });

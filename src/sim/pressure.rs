@@ -26,7 +26,9 @@ pub fn tait_pressure(density: &[f32], rest_density: &[f32], sound_speed: f32, pr
 }
 
 /// Symmetric pressure acceleration of particle `i`:
-/// −Σⱼ mⱼ (pᵢ/ρᵢ² + pⱼ/ρⱼ²) ∇W − Σᵦ ρ0ᵢ Vᵦ (pᵢ/ρᵢ²) ∇W, m/s²: the boundary term of Akinci
+/// −Σⱼ mⱼ (rᵢⱼ pᵢ/ρᵢ² + pⱼ/(rᵢⱼ ρⱼ²)) ∇W − Σᵦ ρ0ᵢ Vᵦ (pᵢ/ρᵢ²) ∇W, m/s², rᵢⱼ = mᵢ/mⱼ: the
+/// number-density form of Solenthaler & Pajarola 2008 (eq. 6, −(1/mᵢ) Σⱼ (pᵢ/δᵢ² + pⱼ/δⱼ²) ∇W
+/// with ρ = m δ), the usual form where the masses are equal; the boundary term of Akinci
 /// et al. 2012 (eq. 10), in which a boundary particle carries the fluid particle's own pressure
 /// term only (the same form the DFSPH solves use), so the bottom fluid layer of a resting column
 /// reports about twice the hydrostatic pressure (see the V10 test). Pairwise antisymmetric
@@ -44,7 +46,8 @@ pub fn pressure_acceleration(i: usize, fluid: FluidView<'_>, boundary: BoundaryV
             continue;
         }
         let offset = fluid.offset(xi, j);
-        acceleration -= fluid.mass[j] * (pi + pj) * kernel.gradient(offset, offset.length());
+        let ratio = fluid.mass_ratio(i, j);
+        acceleration -= fluid.mass[j] * (ratio * pi + pj / ratio) * kernel.gradient(offset, offset.length());
     }
     if pi != 0.0 {
         for &b in boundary.neighbours.of(i) {

@@ -184,12 +184,13 @@ impl RigidClusters {
         }
     }
 
-    /// The gain on each particle's own κ in a DFSPH solve (1 for fluid particles). A rigid
-    /// cluster spreads the push on its compressed particles over all its mass, so a κ sized to
-    /// stop one particle stops the body only by M_contact/M_cluster; the gain
+    /// The gain on each particle's push against the colliders in a DFSPH solve (1 for fluid
+    /// particles). A rigid cluster spreads the push on its compressed particles over all its mass,
+    /// so a κ sized to stop one particle stops the body only by M_contact/M_cluster; the gain
     /// max(1, ½ M_cluster/M_contact) (M_contact: the mass of the members with κ > 0) restores
     /// most of that per iteration, under-relaxed by ½ so contacts with differing normals do not
-    /// overshoot.
+    /// overshoot. It acts on the collider term only: between particles the push stays
+    /// antisymmetric, so bodies in contact with each other or with fluid conserve momentum.
     ///
     /// Reads `kappa` and `mass`; writes `gain`.
     pub fn pressure_gain(&self, kappa: &[f32], mass: &[f32], gain: &mut Vec<f32>) {

@@ -1099,7 +1099,7 @@ fn views<'a>(
     periodicity: &'a Periodicity,
 ) -> (FluidView<'a>, BoundaryView<'a>) {
     (
-        FluidView { position, mass, rest_density, neighbours: &neighbourhood.fluid, kernel, periodicity },
+        FluidView { position, mass, rest_density, neighbours: &neighbourhood.fluid, kernel, periodicity, uniform_mass: FluidView::masses_are_uniform(mass) },
         BoundaryView { position: &boundary.position, volume: &boundary.volume, collider: &boundary.collider, neighbours: &neighbourhood.boundary },
     )
 }

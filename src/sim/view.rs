@@ -22,6 +22,9 @@ pub struct FluidView<'a> {
     pub kernel: &'a Kernel,
     /// The periodic axes of the domain ([`Periodicity::NONE`] without one).
     pub periodicity: &'a Periodicity,
+    /// Whether every particle has the same mass (one rest density): then the mass ratios of the
+    /// multi-density pair forms are 1 and are not computed.
+    pub uniform_mass: bool,
 }
 
 /// The boundary particles near the fluid.
@@ -38,6 +41,11 @@ pub struct BoundaryView<'a> {
 }
 
 impl FluidView<'_> {
+    /// Whether every mass in `mass` is the same (stops at the first that differs).
+    pub fn masses_are_uniform(mass: &[f32]) -> bool {
+        mass.windows(2).all(|pair| pair[0] == pair[1])
+    }
+
     /// Number of particles.
     pub fn len(&self) -> usize {
         self.position.len()
@@ -46,6 +54,13 @@ impl FluidView<'_> {
     /// Whether there are no particles.
     pub fn is_empty(&self) -> bool {
         self.position.is_empty()
+    }
+
+    /// mᵢ/mⱼ, the factor by which the pair forms of Solenthaler & Pajarola (2008) differ from
+    /// the usual mass-weighted ones (exactly 1 with uniform masses).
+    #[inline]
+    pub fn mass_ratio(&self, i: usize, j: usize) -> f32 {
+        if self.uniform_mass { 1.0 } else { self.mass[i] / self.mass[j] }
     }
 
     /// xᵢ − xⱼ for particle i at `xi` and neighbour `j`, through the nearest periodic image.

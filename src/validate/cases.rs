@@ -71,6 +71,12 @@ pub enum Case {
     /// the slump s' = (H − h)/H at t = 2 s against Pashias et al. 1996, and the height change over
     /// the last second.
     HeapSlump,
+    /// Two densities in contact: a wax block (900 kg/m³, 80 °C) beside an aluminium block
+    /// (2700 kg/m³, 20 °C), both frozen (J = 1e8), no gravity, no colliders, 2 s.
+    TwoDensityContact,
+    /// Two densities at rest: a dense Newtonian layer (3000 kg/m³) under a light one
+    /// (1000 kg/m³) in an open box under gravity, settled as V10.
+    TwoLayerRest,
     /// Linear momentum of a ball with random velocities, no gravity and no colliders.
     Momentum,
     /// Angular momentum of a spinning ball (v = ω × x).
@@ -85,7 +91,7 @@ pub enum Case {
 
 impl Case {
     /// Every case, in report order.
-    pub const ALL: [Case; 21] = [
+    pub const ALL: [Case; 23] = [
         Case::H1Slab,
         Case::H2Cube,
         Case::H2Sphere,
@@ -102,6 +108,8 @@ impl Case {
         Case::V10Rest,
         Case::HeapAtRest,
         Case::HeapSlump,
+        Case::TwoDensityContact,
+        Case::TwoLayerRest,
         Case::Momentum,
         Case::AngularMomentum,
         Case::RigidRotation,
@@ -128,6 +136,8 @@ impl Case {
             Case::V10Rest => "v10-rest",
             Case::HeapAtRest => "heap-at-rest",
             Case::HeapSlump => "heap-slump",
+            Case::TwoDensityContact => "two-density-contact",
+            Case::TwoLayerRest => "two-layer-rest",
             Case::Momentum => "momentum",
             Case::AngularMomentum => "angular-momentum",
             Case::RigidRotation => "rigid-rotation",
@@ -155,6 +165,8 @@ impl Case {
             Case::V10Rest => "column at rest after t > 10 √(H/g): |dp/dz / (−ρ g) − 1| over the interior (2.5 spacings from floor and surface)",
             Case::HeapAtRest => "yield-stress cylinder under its yield stress (τ0 = 600 Pa > ρ g H = 490 Pa, J = 1e6): the largest particle displacement from t = 0.5 s to 2 s, / spacing",
             Case::HeapSlump => "yield-stress slump (H = D = 5 cm, τ0 = 50 Pa, K = 1 Pa·s, J = 1e4, ground friction 0.5): |s' − s'_Pashias| at t = 2 s, s' = (H − h)/H with h the 98th percentile height within r < H/4; series \"rest\": the height change over the last second, / spacing",
+            Case::TwoDensityContact => "wax (900 kg/m³, 80 °C) and aluminium (2700 kg/m³, 20 °C) blocks 2 × 0.6 × 0.6 cm touching along a face, J = 1e8, no gravity, 2 s: the largest change of the gap between their faces, / spacing (metrics: the aluminium face layer against the contact temperature, the wax face layer against semi-infinite conduction from it)",
+            Case::TwoLayerRest => "4 cm of a 3000 kg/m³ Newtonian liquid under 4 cm of a 1000 kg/m³ one in an open box, after 0.8 s: the worse of the two layers' |dp/dz / (−ρ g) − 1| over their interiors (2.5 spacings from floor, interface and surface)",
             Case::Momentum => "|Σ m v − Σ m v0| / Σ m |v0| after 0.01 s of random velocities (0.1 m/s)",
             Case::AngularMomentum => "|L − L0| / |L0| after 0.01 s of a ball spinning at 5 rad/s",
             Case::RigidRotation => "|KE − KE0| / KE0 after 0.01 s of rigid rotation at J = 1e6",
@@ -192,6 +204,11 @@ impl Case {
             Case::V10Rest => vec![0.004, 0.003333, 0.002857],
             // 10, 14 and 18 particles across H = 5 cm.
             Case::HeapAtRest | Case::HeapSlump => [10.0, 14.0, 18.0].iter().map(|n| HEAP_HEIGHT / n).collect(),
+            // 6, 9 and 12 particles across the 6 mm blocks and 20, 30, 40 along them: each block's
+            // lattice starts at its own corner, so only a spacing that divides both lengths puts
+            // the two lattices at their natural distance across the face.
+            Case::TwoDensityContact => vec![0.001, 0.02 / 30.0, 0.0005],
+            Case::TwoLayerRest => vec![0.004, 0.003333, 0.002857],
             Case::DiffusionRate => vec![1e-4 / 16.0, 1e-4 / 24.0, 1e-4 / 32.0],
             Case::Momentum | Case::AngularMomentum | Case::RigidRotation => vec![0.006, 0.005, 0.004],
             Case::Galilean => vec![0.008, 0.00667, 0.005],
@@ -210,7 +227,7 @@ impl Case {
             Case::V4Bingham => vec![Variant::DFSPH_IMPLICIT, Variant::DFSPH_IMPLICIT_WEILER],
             Case::V2GnfCouette => vec![Variant::DFSPH_IMPLICIT],
             Case::DiffusionRate => vec![Variant::NONE],
-            Case::V10Rest | Case::Momentum | Case::Galilean => {
+            Case::V10Rest | Case::TwoLayerRest | Case::Momentum | Case::Galilean => {
                 vec![Variant::WCSPH_EXPLICIT, Variant::WCSPH_IMPLICIT, Variant::DFSPH_EXPLICIT, Variant::DFSPH_IMPLICIT]
             }
             Case::AngularMomentum => {
@@ -218,6 +235,7 @@ impl Case {
             }
             Case::RigidRotation => vec![Variant::WCSPH_IMPLICIT, Variant::DFSPH_IMPLICIT],
             Case::HeapAtRest | Case::HeapSlump => vec![Variant::DFSPH_IMPLICIT, Variant::WCSPH_IMPLICIT],
+            Case::TwoDensityContact => vec![Variant::DFSPH_IMPLICIT, Variant::WCSPH_IMPLICIT],
         }
     }
 
@@ -239,6 +257,8 @@ impl Case {
             Case::V10Rest => (0.35, "WCSPH: the interior pressure gradient is too steep by 30–33 % at 4 mm (10 layers), 13–14 % at 2.9 mm and 10 % at 2 mm (measured): the symmetric SPH gradient with a support of 2 spacings under-counts a linear field near the clamped surface"),
             Case::HeapAtRest => (0.1, "the GNF plateau creeps at γ̇ = τ/η0 = 1e-6·ρ g H/Pa·s: a few µm over the interval, 1e-3 of a spacing; the bound is the issue's at-rest criterion"),
             Case::HeapSlump => (0.05, "5 % of H: the slump of the regularised model with the discrete free surface and the ground friction against the ideal Bingham slump of Pashias et al. 1996 (s' = 0.472 at τ' = τ0/(ρ g H) = 0.102); the \"rest\" series' bound is 0.1 spacing"),
+            Case::TwoDensityContact => (0.1, "the issue's contact criterion: the number-density form (Solenthaler & Pajarola 2008) sees no interface pressure where the mass-weighted sum pushed the blocks apart (before it, at 1 mm, the gap grew by 7.5 mm in 1 s with DFSPH)"),
+            Case::TwoLayerRest => (0.5, "V10's discretisation error (its rows measure 0.20–0.32 at 4 mm) in each layer; the lower layer, under the upper one's load, reads steeper still (measured 0.33–0.44 at 4 mm, 0.22–0.27 in the upper layer): over V10's 0.35, not understood, open. What the case checks first is the interface: each layer's own ρ g to that accuracy, no particle more than half a spacing across the interface, and rest"),
             Case::Momentum => (1e-5, "f32 round-off, as tests/conservation.rs"),
             Case::AngularMomentum => (1e-4, "f32 positions and a CG tolerance of 1e-6, as tests/conservation.rs"),
             Case::RigidRotation => (1e-3, "centrifugal expansion at Mach ω R / c ≈ 0.015 and f32 round-off"),
@@ -278,6 +298,8 @@ impl Case {
             Case::V10Rest => v10_rest(self, variant, level, spacing).map(|r| vec![r]),
             Case::HeapAtRest => heap_at_rest(self, variant, level, spacing).map(|r| vec![r]),
             Case::HeapSlump => heap_slump(self, variant, level, spacing),
+            Case::TwoDensityContact => two_density_contact(self, variant, level, spacing).map(|r| vec![r]),
+            Case::TwoLayerRest => two_layer_rest(self, variant, level, spacing).map(|r| vec![r]),
             Case::Momentum => momentum(self, variant, level, spacing).map(|r| vec![r]),
             Case::AngularMomentum => angular_momentum(self, variant, level, spacing).map(|r| vec![r]),
             Case::RigidRotation => rigid_rotation(self, variant, level, spacing).map(|r| vec![r]),
@@ -907,6 +929,171 @@ fn heap_slump(case: Case, variant: Variant, level: usize, spacing: f64) -> Resul
 
 /// A stopped heap's height may change by at most this many spacings over the last second.
 const HEAP_REST_BOUND: f64 = 0.1;
+
+/// Thermal effusivity e = √(k ρ c), W s^½/(m² K).
+fn effusivity(conductivity: f64, density: f64, specific_heat: f64) -> f64 {
+    (conductivity * density * specific_heat).sqrt()
+}
+
+fn two_density_contact(case: Case, variant: Variant, level: usize, spacing: f64) -> Result<CaseResult, ValidateError> {
+    // Paraffin wax as the preset, molten; aluminium (k = 237 W/(m·K), c = 897 J/(kg·K)), solid.
+    let (wax_k, wax_rho, wax_c) = (0.25, 900.0, 2900.0);
+    let (metal_k, metal_rho, metal_c) = (237.0, 2700.0, 897.0);
+    let (wax_e, metal_e) = (effusivity(wax_k, wax_rho, wax_c), effusivity(metal_k, metal_rho, metal_c));
+    let contact_temperature = (wax_e * 80.0 + metal_e * 20.0) / (wax_e + metal_e);
+    // Semi-infinite wax against the contact temperature (the wax's diffusion length at 2 s,
+    // 0.44 mm, is under a spacing: the layer half a spacing from the contact plane is compared).
+    let wax_diffusivity = wax_k / (wax_rho * wax_c);
+    let wax_layer_reference = contact_temperature + (80.0 - contact_temperature) * exact::erf(0.5 * spacing / (2.0 * (wax_diffusivity * 2.0f64).sqrt()));
+    let text = format!(
+        r#"
+[scene]
+particle_spacing = {spacing}
+fps = 24
+frames = 48
+gravity = [0.0, 0.0, 0.0]
+[[material]]
+name = "wax"
+density = {wax_rho}
+conductivity = {wax_k}
+specific_heat = {wax_c}
+latent_heat = 0.0
+jump_solid = 1e8
+jump_liquid = 1e8
+[[material]]
+name = "aluminium"
+density = {metal_rho}
+conductivity = {metal_k}
+specific_heat = {metal_c}
+latent_heat = 0.0
+solid_temperature = 640.0
+liquid_temperature = 660.0
+jump_solid = 1e8
+jump_liquid = 1e8
+[[object]]
+name = "wax"
+material = "wax"
+primitive = {{ box = {{ min = [-0.02, -0.003, -0.003], max = [0.0, 0.003, 0.003] }} }}
+temperature = {{ uniform = 80.0 }}
+[[object]]
+name = "aluminium"
+material = "aluminium"
+primitive = {{ box = {{ min = [0.0, -0.003, -0.003], max = [0.02, 0.003, 0.003] }} }}
+temperature = {{ uniform = 20.0 }}
+[thermal]
+ambient = 20.0
+surface_transfer = 0.0
+"#
+    );
+    let mut run = Runner::new(case.name(), parse_scene(case.name(), &text)?, variant)?;
+    // The faces: the largest x of the wax and the smallest of the aluminium.
+    let faces = |p: &crate::sim::Particles| {
+        (0..p.len()).fold((f32::MIN, f32::MAX), |(wax, metal), i| {
+            if p.object[i] == 0 { (wax.max(p.position[i].x), metal) } else { (wax, metal.min(p.position[i].x)) }
+        })
+    };
+    let (wax_face, metal_face) = faces(run.sim.particles());
+    let gap0 = f64::from(metal_face - wax_face);
+    let (mut gap_change, mut momentum_scale, mut momentum) = (0.0f64, 0.0f64, 0.0f64);
+    while !run.sim.finished() {
+        run.frame()?;
+        let p = run.sim.particles();
+        let (wax_face, metal_face) = faces(p);
+        gap_change = gap_change.max((f64::from(metal_face - wax_face) - gap0).abs());
+        let scale: f64 = (0..p.len()).map(|i| f64::from(p.mass[i]) * f64::from(p.velocity[i].length())).sum();
+        momentum_scale = momentum_scale.max(scale);
+        let total: glam::DVec3 = (0..p.len()).map(|i| f64::from(p.mass[i]) * p.velocity[i].as_dvec3()).sum();
+        momentum = momentum.max(total.length());
+    }
+    let p = run.sim.particles();
+    let (wax_face, metal_face) = faces(p);
+    let layer_temperature = |object: u16, face: f32| {
+        let layer: Vec<f64> = (0..p.len()).filter(|&i| p.object[i] == object && (p.position[i].x - face).abs() < 0.25 * spacing as f32).map(|i| p.temperature[i]).collect();
+        layer.iter().sum::<f64>() / layer.len().max(1) as f64
+    };
+    let metrics = vec![
+        Metric::against("gap change / spacing", gap_change / spacing, 0.0),
+        Metric::against("max |Σ m v| / max Σ m |v|", momentum / momentum_scale.max(f64::MIN_POSITIVE), 0.0),
+        Metric::against("aluminium face layer T at 2 s, °C", layer_temperature(1, metal_face), contact_temperature),
+        Metric::against("wax face layer T at 2 s, °C", layer_temperature(0, wax_face), wax_layer_reference),
+    ];
+    Ok(run.result(variant.label(), level, spacing, ErrorNorms::scalar(gap_change / spacing), case.bound_for(variant), metrics))
+}
+
+fn two_layer_rest(case: Case, variant: Variant, level: usize, spacing: f64) -> Result<CaseResult, ValidateError> {
+    // Each layer as deep as V10's column, so each has V10's interior.
+    let (depth, g) = (0.04f64, 9.81f64);
+    let (heavy, light) = (3000.0f64, 1000.0f64);
+    let text = format!(
+        r#"
+[scene]
+particle_spacing = {spacing}
+fps = 10
+frames = 8
+[[material]]
+name = "heavy"
+density = {heavy}
+yield_stress = 0.0
+consistency = 0.05
+[[material]]
+name = "light"
+density = {light}
+yield_stress = 0.0
+consistency = 0.05
+[[object]]
+name = "bottom"
+material = "heavy"
+primitive = {{ box = {{ min = [0.0, 0.0, 0.0], max = [0.04, 0.04, {depth}] }} }}
+[[object]]
+name = "top"
+material = "light"
+primitive = {{ box = {{ min = [0.0, 0.0, {depth}], max = [0.04, 0.04, {top}] }} }}
+[[collider]]
+box = {{ min = [0.0, 0.0, 0.0], max = [0.04, 0.04, 0.2] }}
+friction = 1.0
+"#,
+        top = 2.0 * depth
+    );
+    let mut run = Runner::new(case.name(), parse_scene(case.name(), &text)?, variant)?;
+    let total_mass: f64 = run.sim.particles().mass.iter().map(|&m| f64::from(m)).sum();
+    while !run.sim.finished() {
+        run.frame()?;
+    }
+    let stats = run.sim.frame_stats().clone();
+    let p = run.sim.particles();
+    let pressure = run.sim.pressure();
+    let top = f64::from(p.position.iter().map(|x| x.z).fold(f32::MIN, f32::max)) + 0.5 * spacing;
+    // Where the interface is at rest: the heavy layer's depth (its density error is 1e-3 or less).
+    let interface = depth;
+    let margin = 2.5 * spacing;
+    let slope_within = |object: u16, low: f64, high: f64| {
+        let points: Vec<(f64, f64)> = (0..p.len())
+            .filter(|&i| p.object[i] == object)
+            .map(|i| (f64::from(p.position[i].z), f64::from(pressure[i])))
+            .filter(|&(z, _)| z > low + margin && z < high - margin)
+            .collect();
+        least_squares_slope(&points)
+    };
+    let heavy_slope = slope_within(0, 0.0, interface) / (-heavy * g);
+    let light_slope = slope_within(1, interface, top) / (-light * g);
+    let error = ErrorNorms::scalar((heavy_slope - 1.0).abs().max((light_slope - 1.0).abs()));
+    // Mixing: the light particles more than half a spacing below the interface, the heavy ones
+    // more than half a spacing above it.
+    let mixed = (0..p.len())
+        .filter(|&i| {
+            let z = f64::from(p.position[i].z);
+            if p.object[i] == 1 { z < interface - 0.5 * spacing } else { z > interface + 0.5 * spacing }
+        })
+        .count();
+    let metrics = vec![
+        Metric::against("heavy layer dp/dz / (−ρ g)", heavy_slope, 1.0),
+        Metric::against("light layer dp/dz / (−ρ g)", light_slope, 1.0),
+        Metric::against("particles on the wrong side of the interface", mixed as f64, 0.0),
+        Metric::against("max|v| / √(gH)", stats.max_speed / (g * 2.0 * depth).sqrt(), 0.0),
+        Metric::against("KE / (M g H)", stats.kinetic_energy / (total_mass * g * 2.0 * depth), 0.0),
+    ];
+    Ok(run.result(variant.label(), level, spacing, error, case.bound_for(variant), metrics))
+}
 
 /// Slope b of the least-squares line y = a + b x through `points` (NaN for fewer than two
 /// distinct x, so that it can never pass a bound).

@@ -193,6 +193,14 @@ pub fn bingham_velocity(y: f64, half_width: f64, gradient: f64, plastic_viscosit
     }
 }
 
+/// The slump s' = (H − h)/H of a Bingham cylinder H = D released on a plane, in the
+/// lubrication-free (Pashias et al. 1996, J. Rheol. 40) form s' = 1 − 2τ'(1 − ln 2τ') with the
+/// dimensionless yield stress τ' = τ0/(ρ g H); no slump from τ' = 1/2 on.
+pub fn pashias_slump(dimensionless_yield_stress: f64) -> f64 {
+    let twice = 2.0 * dimensionless_yield_stress;
+    if twice >= 1.0 { 0.0 } else { 1.0 - twice * (1.0 - twice.ln()) }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -303,12 +311,4 @@ mod tests {
         // Continuous at the plug edge.
         assert!((bingham_velocity(0.0025 + 1e-12, 0.005, 2000.0, 1.0, 5.0) - plug).abs() < 1e-9);
     }
-}
-
-/// The slump s' = (H − h)/H of a Bingham cylinder H = D released on a plane, in the
-/// lubrication-free (Pashias et al. 1996, J. Rheol. 40) form s' = 1 − 2τ'(1 − ln 2τ') with the
-/// dimensionless yield stress τ' = τ0/(ρ g H); no slump from τ' = 1/2 on.
-pub fn pashias_slump(dimensionless_yield_stress: f64) -> f64 {
-    let twice = 2.0 * dimensionless_yield_stress;
-    if twice >= 1.0 { 0.0 } else { 1.0 - twice * (1.0 - twice.ln()) }
 }

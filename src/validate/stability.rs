@@ -130,7 +130,7 @@ temperature = {{ uniform = 20.0 }}
 
     fn fluid(&self) -> FluidView<'_> {
         let p = self.sim.particles();
-        FluidView { position: &p.position, mass: &p.mass, rest_density: &self.rest_density, neighbours: &self.neighbours, kernel: &self.kernel, periodicity: &Periodicity::NONE }
+        FluidView { position: &p.position, mass: &p.mass, rest_density: &self.rest_density, neighbours: &self.neighbours, kernel: &self.kernel, periodicity: &Periodicity::NONE, uniform_mass: FluidView::masses_are_uniform(&p.mass) }
     }
 
     fn walls(&self) -> BoundaryView<'_> {
