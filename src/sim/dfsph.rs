@@ -130,7 +130,9 @@ pub fn prepare(fluid: FluidView<'_>, boundary: BoundaryView<'_>, scratch: &mut D
             sum += ratio * *g;
             squares += ratio * ratio * ratio * g.length_squared();
         }
-        let sum = sum + walls.iter().copied().sum::<Vec3>();
+        for wall in walls {
+            sum += *wall;
+        }
         let denominator = sum.length_squared() + squares;
         *alpha = if denominator > 0.0 { 1.0 / denominator } else { 0.0 };
     });
