@@ -111,3 +111,37 @@ friction = 0.5
         }
     }
 }
+
+/// Objects share the first object's lattice: two touching boxes whose lengths are not multiples of
+/// the spacing (2 cm at 0.75 mm) start exactly one spacing apart across their face, as particles
+/// inside one object are. With a lattice per object they started 0.67 spacing apart, and the frozen
+/// wax and aluminium blocks flew apart (the gap grew 23 spacings in 2 s).
+#[test]
+fn touching_objects_start_one_spacing_apart_on_a_shared_lattice() {
+    let spacing = 0.00075f32;
+    let text = r#"
+[scene]
+particle_spacing = 0.00075
+[[material]]
+name = "wax"
+preset = "paraffin_wax"
+[[material]]
+name = "metal"
+density = 2700.0
+[[object]]
+name = "left"
+material = "wax"
+primitive = { box = { min = [-0.02, -0.003, -0.003], max = [0.0, 0.003, 0.003] } }
+[[object]]
+name = "right"
+material = "metal"
+primitive = { box = { min = [0.0, -0.003, -0.003], max = [0.02, 0.003, 0.003] } }
+"#;
+    let sim = common::simulation(text);
+    let p = sim.particles();
+    let (left, right): (Vec<usize>, Vec<usize>) = (0..p.len()).partition(|&i| p.object[i] == 0);
+    let closest = left.iter().flat_map(|&i| right.iter().map(move |&j| (i, j))).map(|(i, j)| p.position[i].distance(p.position[j])).fold(f32::MAX, f32::min);
+    assert!((closest / spacing - 1.0).abs() < 1e-4, "closest particles of the two objects {:.4} spacing apart", closest / spacing);
+    let face_gap = right.iter().map(|&j| p.position[j].x).fold(f32::MAX, f32::min) - left.iter().map(|&i| p.position[i].x).fold(f32::MIN, f32::max);
+    assert!((face_gap / spacing - 1.0).abs() < 1e-4, "the faces' layers {:.4} spacing apart", face_gap / spacing);
+}

@@ -75,6 +75,8 @@ pub struct SampledObject {
     pub reoriented: usize,
     /// The object's solid, for the objects after it.
     pub region: ObjectRegion,
+    /// The lower corner of the lattice it was sampled on (later objects share it).
+    pub lattice_corner: Vec3,
 }
 
 pub(crate) fn primitive_of(spec: &PrimitiveSpec) -> Primitive {
@@ -132,13 +134,18 @@ fn object_transform(object: &ObjectSpec, local_bounds_points: &dyn Fn(&Affine3A)
 
 /// Loads the mesh of an object, or builds its primitive, and samples it.
 ///
-/// `vertex_values` overrides the mesh's own per-vertex temperatures (arrays from a DCC).
+/// The first object's lattice starts at its own lower corner (its points at corner + (i + ½) ·
+/// spacing); later objects pass that corner as `shared_corner` and are sampled on the same
+/// lattice, so two objects that touch meet at one spacing as the particles inside one object do,
+/// whatever their sizes (with a lattice per object they met at anything from none to a spacing,
+/// and the start was a collision).
 pub fn sample_object(
     scene: &Scene,
     object: &ObjectSpec,
     ambient: f64,
     with_temperature: bool,
     preloaded: Option<TriMesh>,
+    shared_corner: Option<Vec3>,
 ) -> Result<SampledObject, SimError> {
     let spacing = scene.scene.particle_spacing as f32;
     let (solid, reoriented) = match (&object.primitive, &object.mesh, preloaded) {
@@ -164,8 +171,12 @@ pub fn sample_object(
     }
     check_precision(scene, object, world_bounds)?;
     let inverse = transform.inverse();
+    let lattice_bounds = match shared_corner {
+        Some(corner) => (corner_on_lattice(corner, world_bounds.0, spacing), world_bounds.1),
+        None => world_bounds,
+    };
     let LatticeSample { positions, ambiguous, tested } =
-        mesh::sample_lattice(world_bounds, spacing, |p| solid.inside(inverse.transform_point3(p)));
+        mesh::sample_lattice(lattice_bounds, spacing, |p| solid.inside(inverse.transform_point3(p)));
     if positions.is_empty() {
         return Err(SimError::NothingInside { object: object.name.clone(), particle_spacing: scene.scene.particle_spacing });
     }
@@ -179,7 +190,15 @@ pub fn sample_object(
         Vec::new()
     };
     let region = ObjectRegion { solid, inverse, bounds: world_bounds };
-    Ok(SampledObject { positions, temperatures, ambiguous, tested, open_edges, reoriented, region })
+    Ok(SampledObject { positions, temperatures, ambiguous, tested, open_edges, reoriented, region, lattice_corner: lattice_bounds.0 })
+}
+
+/// The corner at or below `lower` on the lattice whose corner is `corner`:
+/// corner + ⌊(lower − corner)/spacing⌋ · spacing on each axis.
+fn corner_on_lattice(corner: Vec3, lower: Vec3, spacing: f32) -> Vec3 {
+    let spacing = f64::from(spacing);
+    let snap = |c: f32, x: f32| (f64::from(c) + ((f64::from(x) - f64::from(c)) / spacing).floor() * spacing) as f32;
+    Vec3::new(snap(corner.x, lower.x), snap(corner.y, lower.y), snap(corner.z, lower.z))
 }
 
 /// Particles of an object left out because they started where something else already is.

@@ -234,9 +234,11 @@ impl Simulation {
         let mut initial_speed = 0.0f64;
         let collider_regions = setup::collider_regions(scene)?;
         let mut regions: Vec<setup::ObjectRegion> = Vec::with_capacity(scene.objects.len());
+        let mut lattice_corner = None;
         for (index, object) in scene.objects.iter().enumerate() {
             let preloaded = meshes.iter().position(|(i, _)| *i == index).map(|k| meshes.swap_remove(k).1);
-            let mut sampled = setup::sample_object(scene, object, thermal.ambient, with_temperature, preloaded)?;
+            let mut sampled = setup::sample_object(scene, object, thermal.ambient, with_temperature, preloaded, lattice_corner)?;
+            lattice_corner.get_or_insert(sampled.lattice_corner);
             let earlier: Vec<_> = scene.objects.iter().zip(&regions).collect();
             let covered = setup::remove_covered(&mut sampled, object, &earlier, &collider_regions)?;
             let material = scene.material_index(&object.material).expect("validated: material exists");

@@ -204,9 +204,7 @@ impl Case {
             Case::V10Rest => vec![0.004, 0.003333, 0.002857],
             // 10, 14 and 18 particles across H = 5 cm.
             Case::HeapAtRest | Case::HeapSlump => [10.0, 14.0, 18.0].iter().map(|n| HEAP_HEIGHT / n).collect(),
-            // 6, 9 and 12 particles across the 6 mm blocks and 20, 30, 40 along them: each block's
-            // lattice starts at its own corner, so only a spacing that divides both lengths puts
-            // the two lattices at their natural distance across the face.
+            // 6, 9 and 12 particles across the 6 mm blocks, 20, 30 and 40 along them.
             Case::TwoDensityContact => vec![0.001, 0.02 / 30.0, 0.0005],
             Case::TwoLayerRest => vec![0.004, 0.003333, 0.002857],
             Case::DiffusionRate => vec![1e-4 / 16.0, 1e-4 / 24.0, 1e-4 / 32.0],
