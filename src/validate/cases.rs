@@ -813,16 +813,8 @@ friction = 1.0
     let top = f64::from(p.position.iter().map(|x| x.z).fold(f32::MIN, f32::max)) + 0.5 * spacing;
     let pressure = run.sim.pressure();
     let scale = density * g * height;
-    // Least-squares slope of p(z) over the particles beyond the floor's kernel reach and below
-    // the clamped free-surface layers (2.5 spacings from each): hydrostatics says −ρ g. The
-    // pointwise field is not compared: the single boundary layer pushes with pᵢ only (Akinci's
-    // form), so the bottom layer carries about twice the load, and the free surface is clamped.
-    let margin = 2.5 * spacing;
-    let interior: Vec<(f64, f64)> = (0..p.len())
-        .map(|i| (f64::from(p.position[i].z), f64::from(pressure[i])))
-        .filter(|&(z, _)| z > margin && z < top - margin)
-        .collect();
-    let slope = least_squares_slope(&interior);
+    // Hydrostatics says dp/dz = −ρ g over the interior, 2.5 spacings from floor and surface.
+    let slope = interior_pressure_slope(p, pressure, |_| true, (0.0, top), 2.5 * spacing);
     let error = ErrorNorms::scalar((slope / (-density * g) - 1.0).abs());
     let bottom: Vec<usize> = (0..p.len()).filter(|&i| f64::from(p.position[i].z) < spacing).collect();
     let bottom_pressure = bottom.iter().map(|&i| f64::from(pressure[i])).sum::<f64>() / bottom.len().max(1) as f64;
@@ -1064,16 +1056,8 @@ friction = 1.0
     // Where the interface is at rest: the heavy layer's depth (its density error is 1e-3 or less).
     let interface = depth;
     let margin = 2.5 * spacing;
-    let slope_within = |object: u16, low: f64, high: f64| {
-        let points: Vec<(f64, f64)> = (0..p.len())
-            .filter(|&i| p.object[i] == object)
-            .map(|i| (f64::from(p.position[i].z), f64::from(pressure[i])))
-            .filter(|&(z, _)| z > low + margin && z < high - margin)
-            .collect();
-        least_squares_slope(&points)
-    };
-    let heavy_slope = slope_within(0, 0.0, interface) / (-heavy * g);
-    let light_slope = slope_within(1, interface, top) / (-light * g);
+    let heavy_slope = interior_pressure_slope(p, pressure, |i| p.object[i] == 0, (0.0, interface), margin) / (-heavy * g);
+    let light_slope = interior_pressure_slope(p, pressure, |i| p.object[i] == 1, (interface, top), margin) / (-light * g);
     let error = ErrorNorms::scalar((heavy_slope - 1.0).abs().max((light_slope - 1.0).abs()));
     // Mixing: the light particles more than half a spacing below the interface, the heavy ones
     // more than half a spacing above it.
@@ -1091,6 +1075,19 @@ friction = 1.0
         Metric::against("KE / (M g H)", stats.kinetic_energy / (total_mass * g * 2.0 * depth), 0.0),
     ];
     Ok(run.result(variant.label(), level, spacing, error, case.bound_for(variant), metrics))
+}
+
+/// dp/dz, Pa/m: the least-squares slope of p(z) over the particles `keep` selects whose height lies
+/// in `layer` (m) more than `margin` (m) from either end, beyond the floor's kernel reach and the
+/// clamped free-surface layers (the pointwise field is not compared: the single boundary layer
+/// pushes with pᵢ only, Akinci's form, so the bottom layer carries about twice the load).
+fn interior_pressure_slope(p: &crate::sim::Particles, pressure: &[f32], keep: impl Fn(usize) -> bool, layer: (f64, f64), margin: f64) -> f64 {
+    let points: Vec<(f64, f64)> = (0..p.len())
+        .filter(|&i| keep(i))
+        .map(|i| (f64::from(p.position[i].z), f64::from(pressure[i])))
+        .filter(|&(z, _)| z > layer.0 + margin && z < layer.1 - margin)
+        .collect();
+    least_squares_slope(&points)
 }
 
 /// Slope b of the least-squares line y = a + b x through `points` (NaN for fewer than two
