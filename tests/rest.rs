@@ -174,9 +174,9 @@ friction = 1.0
 /// The heap cases of `viscomelt validate` at their coarsest resolution (10 particles across H).
 /// A yield-stress cylinder under its yield stress moves less than 0.1 spacing after 0.5 s (DFSPH and
 /// WCSPH; measured 2.6e-5 and 1.3e-3 spacing). One above it slumps to within 5 % of H of Pashias et
-/// al.'s s' = 0.472 and then changes height by under 0.1 spacing over the last second: asserted with
-/// WCSPH (measured s' = 0.481, 0.002 spacing). The default DFSPH slump is printed, not asserted: it
-/// fails (measured s' = 0.649, still creeping; issue 11, open).
+/// al.'s s' = 0.472 and then changes height by under 0.1 spacing over the last second, with both
+/// solvers (measured s' = 0.481 and 0.002 spacing with WCSPH, 0.488 and 0.004 with the default
+/// DFSPH, whose slump crept past 0.649 before the viscous solve saw the pressure).
 #[test]
 fn a_heap_under_its_yield_stress_stays_and_one_above_it_slumps_to_the_bingham_height() {
     use viscomelt::validate::{Case, Variant};
@@ -185,9 +185,7 @@ fn a_heap_under_its_yield_stress_stays_and_one_above_it_slumps_to_the_bingham_he
             let results = case.run(variant, 0).unwrap_or_else(|e| panic!("{}: {e}", case.name()));
             for r in &results {
                 eprintln!("{} {}: error {:.3e} (bound {:e}); {:?}", r.case, r.series, r.error.e2, r.bound, r.metrics);
-                if variant == Variant::WCSPH_IMPLICIT || case == Case::HeapAtRest {
-                    assert!(r.error.e2 <= r.bound, "{} {}: {:.3e} > {:e}", r.case, r.series, r.error.e2, r.bound);
-                }
+                assert!(r.error.e2 <= r.bound, "{} {}: {:.3e} > {:e}", r.case, r.series, r.error.e2, r.bound);
             }
         }
     }

@@ -56,7 +56,7 @@ use crate::scene::Scene;
 use super::Simulation;
 
 /// Bumped whenever the layout or the meaning of a field changes.
-pub const FORMAT_VERSION: u32 = 1;
+pub const FORMAT_VERSION: u32 = 2;
 
 const MAGIC: [u8; 8] = *b"VMCKPT\r\n";
 

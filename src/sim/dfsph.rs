@@ -82,13 +82,16 @@ pub struct DfsphScratch {
     kappa: Vec<f32>,
     /// Σ κᵢ of the constant-density solve: pᵢ = ρᵢ² Σ κᵢ.
     kappa_sum: Vec<f32>,
+    /// κᵢ = pᵢ/ρᵢ² of the pressure the last step's solve left, carried into this step
+    /// ([`carry_pressure`]); 0 on rows whose pressure is not carried.
+    carried_kappa: Vec<f32>,
     /// Gain on each particle's push against the colliders ([`RigidClusters::pressure_gain`]).
     gain: Vec<f32>,
 }
 
 impl DfsphScratch {
-    /// Bytes per particle: α, κ, Σκ and the gain ([`super::memory`]).
-    pub const BYTES_PER_PARTICLE: usize = 4 * size_of::<f32>();
+    /// Bytes per particle: α, κ, Σκ, the carried κ and the gain ([`super::memory`]).
+    pub const BYTES_PER_PARTICLE: usize = 5 * size_of::<f32>();
     /// Bytes per fluid pair: the pair gradient.
     pub const BYTES_PER_PAIR: usize = size_of::<Vec3>();
     /// Bytes per fluid–boundary pair: the wall gradient.
@@ -140,6 +143,54 @@ pub fn prepare(fluid: FluidView<'_>, boundary: BoundaryView<'_>, scratch: &mut D
     scratch.kappa_sum.resize(n, 0.0);
 }
 
+/// The last step's pressure as the implicit viscosity solve's load. Split as Bender & Koschier
+/// split it (viscosity, then the constant-density solve), the pressure push comes after the
+/// viscous solve and no viscous stress of the step meets it: under a yield stress a heap whose
+/// load the yield stress should carry drifts by its pressure push (≈ g dt) every step and creeps
+/// forever (issue 11), where WCSPH, whose pressure force comes before the viscous solve, stops.
+/// The viscous solve therefore sees the velocity the pressure would give: the last step's
+/// pressure is pushed onto the predictor, the viscous change is solved about that velocity, and
+/// the push is withdrawn before the constant-density solve finds this step's pressure as it
+/// always does. This is the lagged pressure gradient of incremental pressure-correction schemes
+/// (Van Kan, SIAM J. Sci. Stat. Comput. 1986; Guermond, Minev & Shen, CMAME 2006, §3.2) used
+/// for the viscous block only; the density solve stays cold-started, so its error stays
+/// bounded by its own tolerance, not carried from step to step. At rest this step's pressure
+/// equals the last, and the velocity the step leaves is the viscous solve's: a plug stays a plug.
+///
+/// Rows the viscous solve takes as given (`fixed`: rigid and held particles) and their fluid
+/// neighbours carry none: the solve holds the fixed rows' velocities, so a push on their
+/// neighbours meets them as a velocity jump, and the strain operator turns the bumps of a
+/// particle wall's contact pressure into tangential drag (V4's Bingham plug, J = 1e2–1e3, fell
+/// from 0.82–0.85 to 0.72 of the plug speed with it carried there).
+///
+/// Reads `fluid` (neighbours), `density` (start of step), `pressure` (the last solve's, Pa;
+/// empty or another length: none carried) and `fixed`; writes the carried κ = p/ρ² in `scratch`.
+pub fn carry_pressure(fluid: FluidView<'_>, density: &[f32], pressure: &[f32], fixed: &[bool], scratch: &mut DfsphScratch) {
+    let carried = &mut scratch.carried_kappa;
+    carried.clear();
+    carried.resize(density.len(), 0.0);
+    if pressure.len() != density.len() {
+        return;
+    }
+    carried.par_iter_mut().enumerate().for_each(|(i, kappa)| {
+        let is_fixed = |k: usize| fixed.get(k).copied().unwrap_or(false);
+        let touches_fixed = is_fixed(i) || fluid.neighbours.of(i).iter().any(|&j| is_fixed(j as usize));
+        *kappa = if touches_fixed || density[i] <= 0.0 { 0.0 } else { pressure[i] / (density[i] * density[i]) };
+    });
+}
+
+/// Adds (`sign` +1) or withdraws (−1) the carried pressure's push over `dt` ([`carry_pressure`]),
+/// the pair form of the solves, so the withdrawal undoes the push exactly. Rows the viscous
+/// solve takes as given (`fixed`: rigid and held particles) are not pushed: their velocities
+/// are the solve's boundary values.
+///
+/// Reads `fluid`, `boundary`, `fixed`, the prepared and carried `scratch`; writes `velocity`.
+pub fn push_carried_pressure(fluid: FluidView<'_>, boundary: BoundaryView<'_>, fixed: &[bool], dt: f32, sign: f32, velocity: &mut [Vec3], scratch: &DfsphScratch) {
+    let DfsphScratch { fluid_gradient, wall_gradient, carried_kappa, .. } = scratch;
+    let pairs = Pairs { fluid, boundary, fluid_gradient, wall_gradient };
+    correct(pairs, carried_kappa, &[], fixed, sign * dt, velocity);
+}
+
 /// The divergence solve (Bender & Koschier 2017, Algorithm 2): corrects `velocity` until the
 /// mean of dt · max(Dρᵢ/Dt, 0)/ρ0ᵢ is at most the tolerance, only compression counting and
 /// only at particles with [`MIN_NEIGHBOURS_FOR_DIVERGENCE`] neighbours.
@@ -169,7 +220,7 @@ pub fn solve_divergence(
         if report.error <= control.divergence_tolerance || report.iterations >= control.max_iterations {
             return report;
         }
-        correct(pairs, kappa, &[], dt, velocity);
+        correct(pairs, kappa, &[], &[], dt, velocity);
         report.iterations += 1;
     }
 }
@@ -222,7 +273,7 @@ pub fn solve_density(
     scratch.kappa_sum.fill(0.0);
     let inverse_dt_squared = 1.0 / (dt * dt);
     loop {
-        let DfsphScratch { fluid_gradient, wall_gradient, factor, kappa, kappa_sum, gain } = &mut *scratch;
+        let DfsphScratch { fluid_gradient, wall_gradient, factor, kappa, kappa_sum, gain, .. } = &mut *scratch;
         let pairs = Pairs { fluid, boundary, fluid_gradient, wall_gradient };
         let velocity_now = &*velocity;
         let error_sum = ordered_sum_mut(kappa, |i, k| {
@@ -246,7 +297,7 @@ pub fn solve_density(
         if rigid_motion {
             rigid.pressure_gain(kappa, fluid.mass, gain);
         }
-        correct(pairs, kappa, if rigid_motion { gain } else { &[] }, dt, velocity);
+        correct(pairs, kappa, if rigid_motion { gain } else { &[] }, &[], dt, velocity);
         if rigid_motion {
             rigid.project(fluid.position, fluid.mass, velocity);
         }
@@ -272,9 +323,13 @@ fn density_rate(pairs: Pairs<'_>, velocity: &[Vec3], i: usize) -> f32 {
 /// particle reads the neighbours' κ and writes only its own velocity. The gains gᵢ (empty: all
 /// one) scale the push of the colliders only: a fluid pair keeps the same κ on both sides, so the
 /// push between particles (and between bodies) stays antisymmetric and conserves momentum.
-fn correct(pairs: Pairs<'_>, kappa: &[f32], wall_gain: &[f32], dt: f32, velocity: &mut [Vec3]) {
+/// Rows with `fixed[i]` (empty: none) are left as they are.
+fn correct(pairs: Pairs<'_>, kappa: &[f32], wall_gain: &[f32], fixed: &[bool], dt: f32, velocity: &mut [Vec3]) {
     let Pairs { fluid, boundary, fluid_gradient, wall_gradient } = pairs;
     velocity.par_iter_mut().enumerate().for_each(|(i, v)| {
+        if fixed.get(i).copied().unwrap_or(false) {
+            return;
+        }
         let ki = kappa[i];
         let wall_ki = if wall_gain.is_empty() { ki } else { wall_gain[i] * ki };
         let mut push = Vec3::ZERO;

@@ -657,6 +657,9 @@ impl Simulation {
                 if !settings.non_newtonian {
                     permute_f32(&mut scratch.viscosity);
                 }
+                if scratch.pressure.len() == order.len() {
+                    permute_f32(&mut scratch.pressure);
+                }
                 if !source_power_density.is_empty() {
                     *source_power_density = order.iter().map(|&old| source_power_density[old as usize]).collect();
                 }
@@ -884,6 +887,8 @@ impl Simulation {
     /// 2. rigid clusters take the rigid motion of their momentum (Carlson et al. 2004), then
     ///    feel the collider friction implicitly as bodies;
     /// 3. implicit viscosity: v′ = (I − dt A)⁻¹ (v* + dt s) on the fluid rows (Weiler et al. 2018);
+    ///    with DFSPH about v* plus the last step's pressure push, which is withdrawn after
+    ///    it ([`dfsph::carry_pressure`]: the viscous stress meets the pressure it must balance);
     /// 4. DFSPH: the constant-density solve on v′ (Bender & Koschier 2017, Algorithm 3), which
     ///    projects the rigid clusters after every iteration;
     /// 5. x += dt v, and the containment safety net.
@@ -949,6 +954,10 @@ impl Simulation {
         // The solves see the start-of-step positions.
         let (fluid, walls) = views(saved_position, &particles.mass, rest_density, neighbourhood, boundary, &settings.kernel, &settings.periodicity);
         let rigid_motion = motion && rigid.cluster_count() > 0;
+        let viscous_load = dfsph && implicit_viscosity;
+        if viscous_load {
+            dfsph::carry_pressure(fluid, density, pressure, fixed, dfsph_scratch);
+        }
         let terms = ViscousTerms {
             operator: settings.viscous_operator,
             density,
@@ -972,6 +981,9 @@ impl Simulation {
                     });
                 }
                 if implicit_viscosity {
+                    if viscous_load {
+                        Self::timed(times, Stage::Pressure, || dfsph::push_carried_pressure(fluid, walls, fixed, step, 1.0, &mut particles.velocity, dfsph_scratch));
+                    }
                     let report = Self::timed(times, Stage::ViscositySolve, || {
                         predicted_velocity.clone_from(&particles.velocity);
                         viscous_acceleration.resize(particles.velocity.len(), Vec3::ZERO);
@@ -988,6 +1000,9 @@ impl Simulation {
                         .par_iter_mut()
                         .enumerate()
                         .for_each(|(i, a)| *a = (particles.velocity[i] - predicted_velocity[i]) / step);
+                    if viscous_load {
+                        Self::timed(times, Stage::Pressure, || dfsph::push_carried_pressure(fluid, walls, fixed, step, -1.0, &mut particles.velocity, dfsph_scratch));
+                    }
                 }
                 if dfsph {
                     let report = Self::timed(times, Stage::Pressure, || {
@@ -1075,6 +1090,7 @@ impl Simulation {
         state.particles("held", &mut self.held)?;
         state.particles("viscosity", &mut scratch.viscosity)?;
         state.particles("viscous_acceleration", &mut scratch.viscous_acceleration)?;
+        state.particles("pressure", &mut scratch.pressure)?;
         state.value("time", &mut clock.time)?;
         state.value("frame", &mut clock.frame)?;
         state.value("steps", &mut clock.steps)?;
