@@ -15,6 +15,8 @@
 //! | `rest_density`, `source_power_density`, `held` | per-particle arrays reordered with the particles (`source_power_density` was sampled at the start positions and cannot be recomputed from the current ones) |
 //! | `viscosity` | in a Newtonian scene it is set once at setup from the initial temperatures and then only reordered, never recomputed; a non-Newtonian step recomputes it first (saved either way) |
 //! | `viscous_acceleration` | the implicit viscosity solve's warm start: the previous step's viscous velocity change |
+//! | `pressure` | with DFSPH and implicit viscosity, the next step's viscous solve carries it ([`super::dfsph::carry_pressure`]) |
+//! | `viscous_velocity` | with DFSPH and implicit viscosity, the next step's strain rate is that of the last viscous solve's velocity |
 //! | `time`, `frame`, `steps` | the clock; `steps` also decides when the next Morton reordering happens |
 //! | `last_dt` | the divergence solve of the next step runs with the previous step's dt |
 //! | `initial_thermal_energy`, `heat_in` | the energy balance reported in every later frame's statistics |
@@ -24,9 +26,8 @@
 //! - settings, materials, object names, boundary particles and their grid, colliders, the setup
 //!   report: from the scene (the checkpoint carries a fingerprint of them, checked on load);
 //! - the neighbour grid and lists: rebuilt at the start of the next step (marked stale on load);
-//! - every other [`super::scratch::Scratch`] array: density (stage 2), pressure (stage 7 or the
-//!   density solve), strain and rotation rates (stage 4), accelerations and the explicit viscous
-//!   term (stage 7, every entry), heat rates and external power (stage 8), the DFSPH, CG and heat
+//! - every other [`super::scratch::Scratch`] array: density (stage 2), strain and rotation rates
+//!   (stage 4), accelerations and the explicit viscous term (stage 7, every entry), heat rates and external power (stage 8), the DFSPH, CG and heat
 //!   solver vectors (each solve fills them before reading; κ sums are zeroed, the heat solve starts
 //!   from ΔT = 0), rigid clusters (found again every step in stage 6 before stage 7 reads them),
 //!   the coincident-particle displacements, the fixed rows and the start-of-step copies;

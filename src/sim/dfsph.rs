@@ -156,6 +156,10 @@ pub fn prepare(fluid: FluidView<'_>, boundary: BoundaryView<'_>, scratch: &mut D
 /// for the viscous block only; the density solve stays cold-started, so its error stays
 /// bounded by its own tolerance, not carried from step to step. At rest this step's pressure
 /// equals the last, and the velocity the step leaves is the viscous solve's: a plug stays a plug.
+/// Its companion: the next step's GNF strain rate is that of the viscous solve's velocity, before
+/// the density solve's change, whose noise (about `density_tolerance`/dt) would otherwise hold
+/// γ̇ above the plateau's and η under it (the issue 11 slump at 18 across: median η 250 Pa·s
+/// and still creeping 0.11 spacing in the last second, against 5,800 Pa·s and 0.03 with it).
 ///
 /// Rows the viscous solve takes as given (`fixed`: rigid and held particles) and their fluid
 /// neighbours carry none: the solve holds the fixed rows' velocities, so a push on their

@@ -40,6 +40,9 @@ pub struct Scratch {
     /// Velocity change per second from the implicit viscosity solve of the last step (its
     /// warm start).
     pub viscous_acceleration: Vec<Vec3>,
+    /// The velocity the last step's implicit viscosity solve left, before the DFSPH density
+    /// solve's change (empty when the last step had no such solve), m/s: the GNF strain rate's.
+    pub viscous_velocity: Vec<Vec3>,
     /// Velocity after the explicit forces, the implicit solve's right-hand side.
     pub predicted_velocity: Vec<Vec3>,
     /// CG vectors.
@@ -82,6 +85,10 @@ impl Scratch {
         }
         if methods.dfsph {
             bytes += DfsphScratch::BYTES_PER_PARTICLE;
+        }
+        if methods.dfsph && methods.implicit_viscosity {
+            // viscous_velocity.
+            bytes += vector;
         }
         if methods.rigid {
             bytes += RigidClusters::BYTES_PER_PARTICLE;

@@ -666,6 +666,9 @@ impl Simulation {
                 if !scratch.viscous_acceleration.is_empty() {
                     scratch.viscous_acceleration = order.iter().map(|&old| scratch.viscous_acceleration[old as usize]).collect();
                 }
+                if !scratch.viscous_velocity.is_empty() {
+                    scratch.viscous_velocity = order.iter().map(|&old| scratch.viscous_velocity[old as usize]).collect();
+                }
             }
             neighbourhood.grid.build(&particles.position, support_radius);
             let periodicity = &settings.periodicity;
@@ -713,12 +716,18 @@ impl Simulation {
 
     /// Stages 4–5 (non-Newtonian scenes, and the `Strain` operator's rotation rates): the
     /// corrected strain rate and rotation rate, then the GNF viscosity η(γ̇, J(T)) of every
-    /// particle ([`viscosity`]).
+    /// particle ([`viscosity`]). After a DFSPH step with implicit viscosity the rates are those
+    /// of the velocity its viscous solve left (`viscous_velocity`), a step behind the density
+    /// solve's change, which at rest is that solve's noise.
     fn update_viscosity(&mut self) {
         let (fluid, walls) = views(&self.particles.position, &self.particles.mass, &self.rest_density, &self.neighbourhood, &self.boundary, &self.settings.kernel, &self.settings.periodicity);
         let (particles, scratch, settings, materials) = (&self.particles, &mut self.scratch, &self.settings, &self.materials);
         Self::timed(&mut self.run_times, Stage::StrainRate, || {
-            viscosity::compute_strain_rate(fluid, walls, &particles.velocity, &scratch.density, &mut scratch.strain_rate, &mut scratch.rotation)
+            // Under DFSPH the last viscous solve's velocity: the density solve's change after it
+            // is solver noise of about density_tolerance/dt at rest, which would hold γ̇ above the
+            // GNF plateau and η below it (a heap under its yield stress creeps).
+            let velocity = if scratch.viscous_velocity.len() == particles.len() { &scratch.viscous_velocity } else { &particles.velocity };
+            viscosity::compute_strain_rate(fluid, walls, velocity, &scratch.density, &mut scratch.strain_rate, &mut scratch.rotation)
         });
         if !settings.non_newtonian {
             return;
@@ -933,6 +942,7 @@ impl Simulation {
             pressure,
             acceleration,
             viscous_acceleration,
+            viscous_velocity,
             predicted_velocity,
             viscosity_solver,
             dfsph: dfsph_scratch,
@@ -957,6 +967,8 @@ impl Simulation {
         let viscous_load = dfsph && implicit_viscosity;
         if viscous_load {
             dfsph::carry_pressure(fluid, density, pressure, fixed, dfsph_scratch);
+        } else {
+            viscous_velocity.clear();
         }
         let terms = ViscousTerms {
             operator: settings.viscous_operator,
@@ -1001,6 +1013,7 @@ impl Simulation {
                         .enumerate()
                         .for_each(|(i, a)| *a = (particles.velocity[i] - predicted_velocity[i]) / step);
                     if viscous_load {
+                        viscous_velocity.clone_from(&particles.velocity);
                         Self::timed(times, Stage::Pressure, || dfsph::push_carried_pressure(fluid, walls, fixed, step, -1.0, &mut particles.velocity, dfsph_scratch));
                     }
                 }
@@ -1091,6 +1104,7 @@ impl Simulation {
         state.particles("viscosity", &mut scratch.viscosity)?;
         state.particles("viscous_acceleration", &mut scratch.viscous_acceleration)?;
         state.particles("pressure", &mut scratch.pressure)?;
+        state.particles("viscous_velocity", &mut scratch.viscous_velocity)?;
         state.value("time", &mut clock.time)?;
         state.value("frame", &mut clock.frame)?;
         state.value("steps", &mut clock.steps)?;
