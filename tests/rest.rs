@@ -175,7 +175,7 @@ friction = 1.0
 /// A yield-stress cylinder under its yield stress moves less than 0.1 spacing after 0.5 s (DFSPH and
 /// WCSPH; measured 2.6e-5 and 1.3e-3 spacing). One above it slumps to within 5 % of H of Pashias et
 /// al.'s s' = 0.472 and then changes height by under 0.1 spacing over the last second, with both
-/// solvers (measured s' = 0.481 and 0.002 spacing with WCSPH, 0.488 and 0.004 with the default
+/// solvers (measured s' = 0.481 and 0.002 spacing with WCSPH, 0.482 and 0.013 with the default
 /// DFSPH, whose slump crept past 0.649 before the viscous solve saw the pressure).
 #[test]
 fn a_heap_under_its_yield_stress_stays_and_one_above_it_slumps_to_the_bingham_height() {

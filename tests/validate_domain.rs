@@ -117,15 +117,21 @@ fn v2_couette_start_up() {
     }
 }
 
-/// V4 Bingham plug flow at 1 mm (10 particles across the half-channel), E2 < 0.25 at J = 10,
-/// 100, 1000 (measured 0.13, 0.22, 0.23), and the centre line within 20 % of the Bingham plug
-/// speed (measured 0.98, 0.82, 0.85).
+/// V4 Bingham plug flow at J = 10, 100, 1000: E2 < 0.25 at 1 mm (10 particles across the
+/// channel; measured 0.11, 0.16, 0.24), and at 0.67 mm E2 < 0.15 with the centre line within
+/// 10 % of the Bingham plug speed (measured E2 0.089, 0.118, 0.113; speed 1.08, 0.94, 0.96). At 1 mm
+/// the centre line of J = 1000 runs at 0.79 of it: the yielded layer is 2.5 spacings thick there.
 #[test]
 fn v4_bingham_plug_flow() {
     for r in coarsest(Case::V4Bingham, Variant::DFSPH_IMPLICIT) {
         assert!(r.error.e2 < 0.25, "{}: E2 {}", r.series, r.error.e2);
+    }
+    let finer = Case::V4Bingham.run(Variant::DFSPH_IMPLICIT, 1).unwrap_or_else(|e| panic!("v4-bingham: {e}"));
+    for r in finer {
         let plug = r.metrics.iter().find(|m| m.name.starts_with("centre-line speed")).expect("plug metric");
-        assert!((plug.value - 1.0).abs() < 0.2, "{}: plug speed ratio {}", r.series, plug.value);
+        eprintln!("{} at 0.67 mm: E2 {:.3e}, plug speed ratio {:.3}", r.series, r.error.e2, plug.value);
+        assert!(r.error.e2 < 0.15, "{} at 0.67 mm: E2 {}", r.series, r.error.e2);
+        assert!((plug.value - 1.0).abs() < 0.1, "{} at 0.67 mm: plug speed ratio {}", r.series, plug.value);
     }
 }
 
