@@ -16,7 +16,7 @@
 //! | `viscosity` | in a Newtonian scene it is set once at setup from the initial temperatures and then only reordered, never recomputed; a non-Newtonian step recomputes it first (saved either way) |
 //! | `viscous_acceleration` | the implicit viscosity solve's warm start: the previous step's viscous velocity change |
 //! | `pressure` | with DFSPH and implicit viscosity, the next step's viscous solve carries it ([`super::dfsph::carry_pressure`]) |
-//! | `viscous_velocity` | with DFSPH and implicit viscosity, the next step's strain rate is that of the last viscous solve's velocity |
+//! | `viscous_velocity` | in a non-Newtonian scene with DFSPH and implicit viscosity, the next step's strain rate is that of the last viscous solve's velocity |
 //! | `time`, `frame`, `steps` | the clock; `steps` also decides when the next Morton reordering happens |
 //! | `last_dt` | the divergence solve of the next step runs with the previous step's dt |
 //! | `initial_thermal_energy`, `heat_in` | the energy balance reported in every later frame's statistics |
@@ -27,8 +27,8 @@
 //!   report: from the scene (the checkpoint carries a fingerprint of them, checked on load);
 //! - the neighbour grid and lists: rebuilt at the start of the next step (marked stale on load);
 //! - every other [`super::scratch::Scratch`] array: density (stage 2), strain and rotation rates
-//!   (stage 4), accelerations and the explicit viscous term (stage 7, every entry), heat rates and external power (stage 8), the DFSPH, CG and heat
-//!   solver vectors (each solve fills them before reading; κ sums are zeroed, the heat solve starts
+//!   (stage 4), accelerations and the explicit viscous term (stage 7, every entry), heat rates and
+//!   external power (stage 8), the DFSPH, CG and heat solver vectors (each solve fills them before reading; κ sums are zeroed, the heat solve starts
 //!   from ΔT = 0), rigid clusters (found again every step in stage 6 before stage 7 reads them),
 //!   the coincident-particle displacements, the fixed rows and the start-of-step copies;
 //! - the per-frame solver counters: taken into the frame's statistics after every step, so zero at

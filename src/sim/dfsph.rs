@@ -176,9 +176,10 @@ pub fn carry_pressure(fluid: FluidView<'_>, density: &[f32], pressure: &[f32], f
     if pressure.len() != density.len() {
         return;
     }
+    let any_fixed = fixed.iter().any(|&f| f);
     carried.par_iter_mut().enumerate().for_each(|(i, kappa)| {
         let is_fixed = |k: usize| fixed.get(k).copied().unwrap_or(false);
-        let touches_fixed = is_fixed(i) || fluid.neighbours.of(i).iter().any(|&j| is_fixed(j as usize));
+        let touches_fixed = any_fixed && (is_fixed(i) || fluid.neighbours.of(i).iter().any(|&j| is_fixed(j as usize)));
         *kappa = if touches_fixed || density[i] <= 0.0 { 0.0 } else { pressure[i] / (density[i] * density[i]) };
     });
 }

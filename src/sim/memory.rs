@@ -47,6 +47,8 @@ pub struct Methods {
     pub implicit_viscosity: bool,
     /// DFSPH (with motion).
     pub dfsph: bool,
+    /// Some material is non-Newtonian.
+    pub non_newtonian: bool,
     /// Strain and rotation rates are computed (non-Newtonian materials or the strain operator).
     pub strain_rate: bool,
     /// The rigid limit is on (with motion).
@@ -74,6 +76,7 @@ impl Methods {
             implicit_heat: heat && matches!(solver.heat, HeatSolver::Implicit | HeatSolver::Auto),
             implicit_viscosity: motion && solver.viscosity != ViscositySolver::Explicit,
             dfsph: motion && solver.pressure == PressureSolver::Dfsph,
+            non_newtonian,
             strain_rate: non_newtonian || (motion && solver.viscous_operator == ViscousOperator::Strain),
             rigid: motion && solver.rigid == RigidMode::Auto,
             export_velocity: scene.wants(crate::scene::PointAttribute::Velocity),

@@ -663,11 +663,12 @@ impl Simulation {
                 if !source_power_density.is_empty() {
                     *source_power_density = order.iter().map(|&old| source_power_density[old as usize]).collect();
                 }
+                let permute_vec3 = |values: &mut Vec<Vec3>| *values = order.iter().map(|&old| values[old as usize]).collect();
                 if !scratch.viscous_acceleration.is_empty() {
-                    scratch.viscous_acceleration = order.iter().map(|&old| scratch.viscous_acceleration[old as usize]).collect();
+                    permute_vec3(&mut scratch.viscous_acceleration);
                 }
                 if !scratch.viscous_velocity.is_empty() {
-                    scratch.viscous_velocity = order.iter().map(|&old| scratch.viscous_velocity[old as usize]).collect();
+                    permute_vec3(&mut scratch.viscous_velocity);
                 }
             }
             neighbourhood.grid.build(&particles.position, support_radius);
@@ -716,9 +717,10 @@ impl Simulation {
 
     /// Stages 4–5 (non-Newtonian scenes, and the `Strain` operator's rotation rates): the
     /// corrected strain rate and rotation rate, then the GNF viscosity η(γ̇, J(T)) of every
-    /// particle ([`viscosity`]). After a DFSPH step with implicit viscosity the rates are those
-    /// of the velocity its viscous solve left (`viscous_velocity`), a step behind the density
-    /// solve's change, which at rest is that solve's noise.
+    /// particle ([`viscosity`]). In a non-Newtonian scene, after a DFSPH step with implicit
+    /// viscosity, the rates are those of the velocity its viscous solve left
+    /// (`viscous_velocity`), a step behind the density solve's change, which at rest is that
+    /// solve's noise.
     fn update_viscosity(&mut self) {
         let (fluid, walls) = views(&self.particles.position, &self.particles.mass, &self.rest_density, &self.neighbourhood, &self.boundary, &self.settings.kernel, &self.settings.periodicity);
         let (particles, scratch, settings, materials) = (&self.particles, &mut self.scratch, &self.settings, &self.materials);
@@ -967,7 +969,10 @@ impl Simulation {
         let viscous_load = dfsph && implicit_viscosity;
         if viscous_load {
             dfsph::carry_pressure(fluid, density, pressure, fixed, dfsph_scratch);
-        } else {
+        }
+        // Only η reads it: a Newtonian scene's rotation rates stay those of the velocity solved.
+        let keep_viscous_velocity = viscous_load && settings.non_newtonian;
+        if !keep_viscous_velocity {
             viscous_velocity.clear();
         }
         let terms = ViscousTerms {
@@ -1012,8 +1017,10 @@ impl Simulation {
                         .par_iter_mut()
                         .enumerate()
                         .for_each(|(i, a)| *a = (particles.velocity[i] - predicted_velocity[i]) / step);
-                    if viscous_load {
+                    if keep_viscous_velocity {
                         viscous_velocity.clone_from(&particles.velocity);
+                    }
+                    if viscous_load {
                         Self::timed(times, Stage::Pressure, || dfsph::push_carried_pressure(fluid, walls, fixed, step, -1.0, &mut particles.velocity, dfsph_scratch));
                     }
                 }
