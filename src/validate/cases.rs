@@ -184,6 +184,18 @@ impl Case {
         )
     }
 
+    /// The family the case belongs to: its panel in the validation plot.
+    pub fn family(self) -> Family {
+        match self {
+            Case::H1Slab | Case::H2Cube | Case::H2Sphere | Case::H3Pulse | Case::H4Equal | Case::H4Unequal => Family::HeatConduction,
+            Case::V1Poiseuille | Case::V2Couette | Case::DiffusionRate => Family::NewtonianFlow,
+            Case::V2GnfCouette | Case::V4Bingham => Family::NonNewtonianFlow,
+            Case::V10Rest | Case::HeapAtRest | Case::HeapSlump | Case::TwoDensityContact | Case::TwoLayerRest => Family::RestAndContact,
+            Case::Momentum | Case::AngularMomentum | Case::RigidRotation | Case::Galilean => Family::Conservation,
+            Case::H5MaxPrinciple | Case::HeatConservation | Case::V2Rheometer => Family::HeatAndRheologyExactness,
+        }
+    }
+
     /// Particle spacings, m, coarsest first.
     pub fn spacings(self) -> Vec<f64> {
         match self {
@@ -303,6 +315,47 @@ impl Case {
             Case::RigidRotation => rigid_rotation(self, variant, level, spacing).map(|r| vec![r]),
             Case::Galilean => galilean(self, variant, level, spacing).map(|r| vec![r]),
             Case::HeatConservation => heat_conservation(self, variant, level, spacing).map(|r| vec![r]),
+        }
+    }
+}
+
+/// The families of reference cases: one panel each in the validation plot, in [`Family::ALL`]'s order.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub enum Family {
+    /// H1–H4: conduction against the exact solutions.
+    HeatConduction,
+    /// V1, V2 Couette and the rate of the diffusion operators: Newtonian viscosity (and heat).
+    NewtonianFlow,
+    /// V2 GNF Couette and V4 Bingham: the GNF rheology in flow.
+    NonNewtonianFlow,
+    /// V10, the yield-stress heaps and the two-material cases: settling, rest and contact.
+    RestAndContact,
+    /// Linear and angular momentum, rigid rotation and Galilean invariance (round-off).
+    Conservation,
+    /// H5, heat conservation and the V2 rheometer: heat and rheology exact to round-off.
+    HeatAndRheologyExactness,
+}
+
+impl Family {
+    /// Every family, in panel order.
+    pub const ALL: [Family; 6] = [
+        Family::HeatConduction,
+        Family::NewtonianFlow,
+        Family::NonNewtonianFlow,
+        Family::RestAndContact,
+        Family::Conservation,
+        Family::HeatAndRheologyExactness,
+    ];
+
+    /// The panel's title.
+    pub fn title(self) -> &'static str {
+        match self {
+            Family::HeatConduction => "Heat conduction (H1–H4)",
+            Family::NewtonianFlow => "Newtonian flow (V1, V2 Couette) and diffusion rate",
+            Family::NonNewtonianFlow => "Non-Newtonian flow (V2 GNF Couette, V4 Bingham)",
+            Family::RestAndContact => "At rest, yield stress and contact (V10, heaps, two materials)",
+            Family::Conservation => "Momentum, energy and Galilean invariance (round-off)",
+            Family::HeatAndRheologyExactness => "Maximum principle, heat conservation and rheometer (round-off)",
         }
     }
 }

@@ -24,7 +24,7 @@ use std::time::Instant;
 use crate::scene::{HeatSolver, PressureSolver, Scene, SceneError, SceneSource, ViscositySolver, ViscousOperator};
 use crate::sim::{SimError, Simulation};
 
-pub use cases::Case;
+pub use cases::{Case, Family};
 pub use stress::StressCase;
 
 /// Parts of REFERENCES.md not in the suite, and why.
@@ -44,10 +44,15 @@ pub fn describe(name: &str) -> String {
     String::new()
 }
 
-/// Whether a case's error is round-off rather than discretisation error (conservation laws and
-/// operators exact on their test field): the report plots these apart.
-pub fn is_exactness_check(name: &str) -> bool {
-    Case::ALL.iter().find(|c| c.name() == name).is_some_and(|c| c.is_exactness_check())
+/// A reference case's family (its panel in the report's plot) by name; `None` for other names.
+pub fn family_of(name: &str) -> Option<Family> {
+    Case::ALL.iter().find(|c| c.name() == name).map(|c| c.family())
+}
+
+/// A reference case's bound on E2 by name ([`Case::bound`]), which the plot divides the
+/// reported series (those with no bound of their own) by; `None` for other names.
+pub fn nominal_bound(name: &str) -> Option<f64> {
+    Case::ALL.iter().find(|c| c.name() == name).map(|c| c.bound().0)
 }
 
 /// Problems while running the suites or writing their report.
