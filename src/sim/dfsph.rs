@@ -161,27 +161,22 @@ pub fn prepare(fluid: FluidView<'_>, boundary: BoundaryView<'_>, scratch: &mut D
 /// γ̇ above the plateau's and η under it (the issue 11 slump at 18 across: median η 250 Pa·s
 /// and still creeping 0.11 spacing in the last second, against 5,800 Pa·s and 0.03 with it).
 ///
-/// Rows the viscous solve takes as given (`fixed`: rigid and held particles) and their fluid
-/// neighbours carry none: the solve holds the fixed rows' velocities, so a push on their
-/// neighbours meets them as a velocity jump, and the strain operator turns the bumps of a
-/// particle wall's contact pressure into tangential drag (V4's Bingham plug, J = 1e2–1e3, fell
-/// from 0.82–0.85 to 0.72 of the plug speed with it carried there).
+/// Every row carries its κ, as the density solve will push: near a particle wall the viscous
+/// solve then meets the wall's contact pressure too. (Carrying none at the fixed rows and
+/// their fluid neighbours left a Bingham layer on an incline unbalanced against the normal
+/// load there: it flowed at twice its plug speed, and below its yield stress too. DFSPH now
+/// agrees with WCSPH on the incline and on V4.)
 ///
-/// Reads `fluid` (neighbours), `density` (start of step), `pressure` (the last solve's, Pa;
-/// empty or another length: none carried) and `fixed`; writes the carried κ = p/ρ² in `scratch`.
-pub fn carry_pressure(fluid: FluidView<'_>, density: &[f32], pressure: &[f32], fixed: &[bool], scratch: &mut DfsphScratch) {
+/// Reads `density` (start of step) and `pressure` (the last solve's, Pa; empty or another
+/// length: none carried); writes the carried κ = p/ρ² in `scratch`.
+pub fn carry_pressure(density: &[f32], pressure: &[f32], scratch: &mut DfsphScratch) {
     let carried = &mut scratch.carried_kappa;
     carried.clear();
     carried.resize(density.len(), 0.0);
     if pressure.len() != density.len() {
         return;
     }
-    let any_fixed = fixed.iter().any(|&f| f);
-    carried.par_iter_mut().enumerate().for_each(|(i, kappa)| {
-        let is_fixed = |k: usize| fixed.get(k).copied().unwrap_or(false);
-        let touches_fixed = any_fixed && (is_fixed(i) || fluid.neighbours.of(i).iter().any(|&j| is_fixed(j as usize)));
-        *kappa = if touches_fixed || density[i] <= 0.0 { 0.0 } else { pressure[i] / (density[i] * density[i]) };
-    });
+    carried.par_iter_mut().enumerate().for_each(|(i, kappa)| *kappa = if density[i] <= 0.0 { 0.0 } else { pressure[i] / (density[i] * density[i]) });
 }
 
 /// Adds (`sign` +1) or withdraws (−1) the carried pressure's push over `dt` ([`carry_pressure`]),
@@ -200,16 +195,18 @@ pub fn push_carried_pressure(fluid: FluidView<'_>, boundary: BoundaryView<'_>, f
 /// mean of dt · max(Dρᵢ/Dt, 0)/ρ0ᵢ is at most the tolerance, only compression counting and
 /// only at particles with [`MIN_NEIGHBOURS_FOR_DIVERGENCE`] neighbours.
 ///
-/// Reads `fluid` (rest densities, neighbours), `boundary` (neighbours), the prepared
+/// Rows with `held[i]` (empty: none) keep their velocity: a wall of held particles is given.
+///
+/// Reads `fluid` (rest densities, neighbours), `boundary` (neighbours), `held`, the prepared
 /// `scratch`; writes `velocity`.
 pub fn solve_divergence(
     fluid: FluidView<'_>,
     boundary: BoundaryView<'_>,
-    dt: f32,
-    control: PressureControl,
+    step: DivergenceStep<'_>,
     velocity: &mut [Vec3],
     scratch: &mut DfsphScratch,
 ) -> PressureReport {
+    let DivergenceStep { held, dt, control } = step;
     let mut report = PressureReport::default();
     loop {
         let DfsphScratch { fluid_gradient, wall_gradient, factor, kappa, .. } = &mut *scratch;
@@ -225,9 +222,20 @@ pub fn solve_divergence(
         if report.error <= control.divergence_tolerance || report.iterations >= control.max_iterations {
             return report;
         }
-        correct(pairs, kappa, &[], &[], dt, velocity);
+        correct(pairs, kappa, &[], held, dt, velocity);
         report.iterations += 1;
     }
+}
+
+/// The inputs of [`solve_divergence`] besides the views and the velocities.
+#[derive(Clone, Copy)]
+pub struct DivergenceStep<'a> {
+    /// Rows whose velocity is given (held particles; empty: none).
+    pub held: &'a [bool],
+    /// The step, s.
+    pub dt: f32,
+    /// Stopping rules.
+    pub control: PressureControl,
 }
 
 /// The start-of-step state and the controls of one constant-density solve.
@@ -237,6 +245,8 @@ pub struct DensityStep<'a> {
     pub density: &'a [f32],
     /// The rigid clusters whose velocities are projected after every iteration.
     pub rigid: &'a RigidClusters,
+    /// Rows whose velocity is given (held particles; empty: none).
+    pub held: &'a [bool],
     /// The step, s.
     pub dt: f32,
     /// Stopping rules.
@@ -260,9 +270,10 @@ struct Pairs<'a> {
 /// Rigid clusters take part as fluid whose velocities are projected onto their rigid motion
 /// after every iteration, with their push against the colliders raised by
 /// [`RigidClusters::pressure_gain`], so a frozen body landing on the ground is stopped as a
-/// whole, not one particle layer per iteration.
+/// whole, not one particle layer per iteration. Held rows keep their velocity, as the
+/// viscous solve and WCSPH's forces leave it: a particle wall under a load stays a wall.
 ///
-/// Reads `fluid`, `boundary`, `density` (start of step), `rigid`, the prepared `scratch`;
+/// Reads `fluid`, `boundary`, `density` (start of step), `rigid`, `held`, the prepared `scratch`;
 /// writes `velocity` and `pressure` (Pa).
 pub fn solve_density(
     fluid: FluidView<'_>,
@@ -272,7 +283,7 @@ pub fn solve_density(
     pressure: &mut Vec<f32>,
     scratch: &mut DfsphScratch,
 ) -> PressureReport {
-    let DensityStep { density, rigid, dt, control } = step;
+    let DensityStep { density, rigid, held, dt, control } = step;
     let rigid_motion = rigid.cluster_count() > 0;
     let mut report = PressureReport::default();
     scratch.kappa_sum.fill(0.0);
@@ -302,7 +313,7 @@ pub fn solve_density(
         if rigid_motion {
             rigid.pressure_gain(kappa, fluid.mass, gain);
         }
-        correct(pairs, kappa, if rigid_motion { gain } else { &[] }, &[], dt, velocity);
+        correct(pairs, kappa, if rigid_motion { gain } else { &[] }, held, dt, velocity);
         if rigid_motion {
             rigid.project(fluid.position, fluid.mass, velocity);
         }

@@ -123,6 +123,13 @@ fn diagonal_block(i: usize, fluid: FluidView<'_>, boundary: BoundaryView<'_>, te
     block
 }
 
+/// The acceleration of `i` from its fluid pair with `j` of weight `w` (offset = xᵢ − xⱼ):
+/// wᵢⱼ (vⱼ − vᵢ) (`Strain`) or wᵢⱼ ((vᵢ − vⱼ)·xᵢⱼ) xᵢⱼ (`Weiler`).
+#[inline]
+fn pair_acceleration(strain: bool, w: f32, vi: Vec3, vj: Vec3, offset: Vec3) -> Vec3 {
+    if strain { w * (vj - vi) } else { (w * (vi - vj).dot(offset)) * offset }
+}
+
 /// (v − dt A v)ᵢ for every particle, into `out`.
 fn apply(fluid: FluidView<'_>, boundary: BoundaryView<'_>, terms: ViscousTerms<'_>, weights: (&[f32], &[f32]), dt: f32, v: &[Vec3], out: &mut [Vec3]) {
     let strain = terms.operator == ViscousOperator::Strain;
@@ -133,13 +140,7 @@ fn apply(fluid: FluidView<'_>, boundary: BoundaryView<'_>, terms: ViscousTerms<'
         let start = fluid.neighbours.offsets[i] as usize;
         for (k, &j) in fluid.neighbours.of(i).iter().enumerate() {
             let j = j as usize;
-            let w = weights.0[start + k];
-            acceleration += if strain {
-                w * (v[j] - vi)
-            } else {
-                let offset = fluid.offset(xi, j);
-                (w * (vi - v[j]).dot(offset)) * offset
-            };
+            acceleration += pair_acceleration(strain, weights.0[start + k], vi, v[j], fluid.offset(xi, j));
         }
         let start = boundary.neighbours.offsets[i] as usize;
         for (k, &b) in boundary.neighbours.of(i).iter().enumerate() {
@@ -148,6 +149,46 @@ fn apply(fluid: FluidView<'_>, boundary: BoundaryView<'_>, terms: ViscousTerms<'
         }
         *o = vi - dt * acceleration;
     });
+}
+
+/// The reaction of the last [`solve`] on the rigid rows (`rigid[j]`): each gets dt times the
+/// viscous acceleration of its pairs with the solved rows, at the solved velocities, added to
+/// `velocity`. The solve held the rigid rows as moving walls, so the momentum their fluid
+/// neighbours took from them has to be handed back: the pair coefficients mᵢwᵢⱼ are symmetric,
+/// so this is exactly minus what the fluid rows gained from those pairs, and projecting the
+/// clusters afterwards ([`super::rigid::RigidClusters::project`]) gives each body its share.
+/// Held rows (fixed, not rigid) take none: they are driven.
+///
+/// Reads `fluid`, `terms`, `rigid`, the weights left in `scratch`; writes `velocity` of the
+/// rigid rows (through the scratch's product vector, free after the solve).
+pub fn react_on_rigid_rows(fluid: FluidView<'_>, terms: ViscousTerms<'_>, rigid: &[bool], dt: f32, velocity: &mut [Vec3], scratch: &mut ViscositySolverScratch) {
+    let ViscositySolverScratch { pair_weight: pair, product: reaction, .. } = scratch;
+    if rigid.is_empty() || pair.len() != fluid.neighbours.indices.len() {
+        return;
+    }
+    let strain = terms.operator == ViscousOperator::Strain;
+    let solved = &*velocity;
+    reaction.resize(solved.len(), Vec3::ZERO);
+    reaction.par_iter_mut().enumerate().for_each(|(j, change)| {
+        *change = Vec3::ZERO;
+        if !rigid[j] {
+            return;
+        }
+        let (xj, vj) = (fluid.position[j], solved[j]);
+        let start = fluid.neighbours.offsets[j] as usize;
+        for (k, &i) in fluid.neighbours.of(j).iter().enumerate() {
+            let i = i as usize;
+            if terms.is_rigid(i) {
+                continue;
+            }
+            let (w, offset) = (pair[start + k], fluid.offset(xj, i));
+            *change += dt * pair_acceleration(strain, w, vj, solved[i], offset);
+            if strain && !terms.rotation.is_empty() {
+                *change += dt * w * (0.5 * (terms.rotation[j] + terms.rotation[i])).cross(offset);
+            }
+        }
+    });
+    velocity.par_iter_mut().zip(reaction.par_iter()).for_each(|(v, change)| *v += *change);
 }
 
 /// Mass-weighted dot product Σ mᵢ aᵢ·bᵢ in f64.

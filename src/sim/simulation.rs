@@ -457,6 +457,13 @@ impl Simulation {
         &self.scratch.viscosity
     }
 
+    /// Per-particle viscous acceleration A v + s of the last step's start state, m/s², explicit
+    /// whatever the solver. Σ mᵢ aᵢ over a set of particles is the viscous force the rest exert
+    /// on it (the pairs inside the set cancel): a plate of held particles reads its drag.
+    pub fn explicit_viscous_acceleration(&self) -> &[Vec3] {
+        &self.scratch.explicit_viscous
+    }
+
     /// Statistics of the last finished frame (frame 1: the initial state).
     pub fn frame_stats(&self) -> &FrameStats {
         &self.frame_stats
@@ -510,10 +517,10 @@ impl Simulation {
     }
 
     /// Holds the particles with `held[i]` (in the current particle order; empty releases all):
-    /// their velocity is the caller's. Forces do not change it and the implicit viscosity solve
-    /// takes it as given, like a moving wall, so walls made of particles (REFERENCES.md V1, V2,
-    /// V4) stay no-slip however long the step. The pressure solves may still change it: reset
-    /// it after each step ([`Simulation::advance_frame_with`]).
+    /// their velocity is the caller's. Forces do not change it, and the implicit viscosity solve
+    /// and DFSPH's pressure solves take it as given, like a moving wall, so walls made of
+    /// particles (REFERENCES.md V1, V2, V4) stay no-slip however long the step; their positions
+    /// drift with it. A hook may set both after each step ([`Simulation::advance_frame_with`]).
     pub fn hold(&mut self, held: Vec<bool>) -> Result<(), SimError> {
         if !held.is_empty() && held.len() != self.particles.len() {
             return Err(SimError::HoldLength { flags: held.len(), particles: self.particles.len() });
@@ -706,11 +713,12 @@ impl Simulation {
     /// (Bender & Koschier 2017, Algorithm 1 line 11), with the previous step's dt.
     fn correct_divergence(&mut self) {
         let (fluid, walls) = views(&self.particles.position, &self.particles.mass, &self.rest_density, &self.neighbourhood, &self.boundary, &self.settings.kernel, &self.settings.periodicity);
-        let (scratch, velocity, counters) = (&mut self.scratch, &mut self.particles.velocity, &mut self.counters);
+        let (scratch, velocity, counters, held) = (&mut self.scratch, &mut self.particles.velocity, &mut self.counters, &self.held);
         let (dt, control) = (self.last_dt as f32, self.settings.pressure_control);
         Self::timed(&mut self.run_times, Stage::Pressure, || {
             dfsph::prepare(fluid, walls, &mut scratch.dfsph);
-            let report = dfsph::solve_divergence(fluid, walls, dt, control, velocity, &mut scratch.dfsph);
+            let step = dfsph::DivergenceStep { held, dt, control };
+            let report = dfsph::solve_divergence(fluid, walls, step, velocity, &mut scratch.dfsph);
             counters.divergence_iterations += report.iterations;
         });
     }
@@ -968,7 +976,7 @@ impl Simulation {
         let rigid_motion = motion && rigid.cluster_count() > 0;
         let viscous_load = dfsph && implicit_viscosity;
         if viscous_load {
-            dfsph::carry_pressure(fluid, density, pressure, fixed, dfsph_scratch);
+            dfsph::carry_pressure(density, pressure, dfsph_scratch);
         }
         // Only η reads it: a Newtonian scene's rotation rates stay those of the velocity solved.
         let keep_viscous_velocity = viscous_load && settings.non_newtonian;
@@ -1013,6 +1021,12 @@ impl Simulation {
                         implicit_viscosity::solve(fluid, walls, terms, viscosity_control(step), predicted_velocity, &mut particles.velocity, viscosity_solver)
                     });
                     counters.cg_iterations += report.iterations;
+                    if rigid_motion {
+                        Self::timed(times, Stage::Rigid, || {
+                            implicit_viscosity::react_on_rigid_rows(fluid, terms, &rigid.rigid, step, &mut particles.velocity, viscosity_solver);
+                            rigid.project(saved_position, &particles.mass, &mut particles.velocity);
+                        });
+                    }
                     viscous_acceleration
                         .par_iter_mut()
                         .enumerate()
@@ -1026,7 +1040,8 @@ impl Simulation {
                 }
                 if dfsph {
                     let report = Self::timed(times, Stage::Pressure, || {
-                        dfsph::solve_density(fluid, walls, dfsph::DensityStep { density, rigid, dt: step, control: settings.pressure_control }, &mut particles.velocity, pressure, dfsph_scratch)
+                        let density_step = dfsph::DensityStep { density, rigid, held, dt: step, control: settings.pressure_control };
+                        dfsph::solve_density(fluid, walls, density_step, &mut particles.velocity, pressure, dfsph_scratch)
                     });
                     counters.pressure_iterations += report.iterations;
                     counters.density_solve_error = counters.density_solve_error.max(report.error);

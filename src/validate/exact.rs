@@ -193,6 +193,16 @@ pub fn bingham_velocity(y: f64, half_width: f64, gradient: f64, plastic_viscosit
     }
 }
 
+/// The incline: steady free-surface Bingham flow of a layer of depth `depth` on a plane, y up
+/// from the plane, under the driving stress gradient G = ρ g sin θ. The shear stress G (h − y)
+/// exceeds τ0 below y0 = h − τ0/G, so a plug of depth τ0/G rides on the surface at
+/// G y0²/(2 μ_p) over a sheared layer u = G (y0 y − y²/2)/μ_p (no flow if G h ≤ τ0).
+pub fn incline_bingham_velocity(y: f64, depth: f64, gradient: f64, plastic_viscosity: f64, yield_stress: f64) -> f64 {
+    let yielded = (depth - yield_stress / gradient).max(0.0);
+    let y = y.clamp(0.0, yielded);
+    gradient * (yielded * y - 0.5 * y * y) / plastic_viscosity
+}
+
 /// The slump s' = (H − h)/H of a Bingham cylinder H = D released on a plane, in the
 /// lubrication-free (Pashias et al. 1996, J. Rheol. 40) form s' = 1 − 2τ'(1 − ln 2τ') with the
 /// dimensionless yield stress τ' = τ0/(ρ g H); no slump from τ' = 1/2 on.
