@@ -1021,12 +1021,6 @@ impl Simulation {
                         implicit_viscosity::solve(fluid, walls, terms, viscosity_control(step), predicted_velocity, &mut particles.velocity, viscosity_solver)
                     });
                     counters.cg_iterations += report.iterations;
-                    if rigid_motion {
-                        Self::timed(times, Stage::Rigid, || {
-                            implicit_viscosity::react_on_rigid_rows(fluid, terms, &rigid.rigid, step, &mut particles.velocity, viscosity_solver);
-                            rigid.project(saved_position, &particles.mass, &mut particles.velocity);
-                        });
-                    }
                     viscous_acceleration
                         .par_iter_mut()
                         .enumerate()

@@ -160,7 +160,10 @@ def test_the_output_folder_removed_mid_run_is_a_clear_error(viscomelt_bin, tmp_p
     cmd = [str(viscomelt_bin), "run", str(block_scene(tmp_path)), "--out", str(out), "--frames", "400", "--quiet"]
     proc, stdout, stderr = start(cmd, tmp_path / "removed")
     wait_for_frames(proc, out, 3)
-    shutil.rmtree(out)
+    # The run goes on writing while the tree is removed (rmtree then finds a new file and fails on
+    # the folder): remove until it is gone.
+    while out.exists():
+        shutil.rmtree(out, ignore_errors=True)
     code, _, stderr_text = finish(proc, stdout, stderr)
     assert code == 2, stderr_text
     assert stderr_text.count("No such file or directory") == 1, stderr_text
