@@ -228,7 +228,7 @@ pub fn solve_divergence(
 }
 
 /// The inputs of [`solve_divergence`] besides the views and the velocities.
-#[derive(Clone, Copy)]
+#[derive(Debug, Clone, Copy)]
 pub struct DivergenceStep<'a> {
     /// Rows whose velocity is given (held particles; empty: none).
     pub held: &'a [bool],

@@ -1069,16 +1069,14 @@ surface_transfer = 0.0
     };
     let (wax_face, metal_face) = faces(run.sim.particles());
     let gap0 = f64::from(metal_face - wax_face);
-    let (mut gap_change, mut momentum_scale, mut momentum) = (0.0f64, 0.0f64, 0.0f64);
+    let (mut gap_change, mut largest_scale, mut momentum) = (0.0f64, 0.0f64, 0.0f64);
     while !run.sim.finished() {
         run.frame()?;
         let p = run.sim.particles();
         let (wax_face, metal_face) = faces(p);
         gap_change = gap_change.max((f64::from(metal_face - wax_face) - gap0).abs());
-        let scale: f64 = (0..p.len()).map(|i| f64::from(p.mass[i]) * f64::from(p.velocity[i].length())).sum();
-        momentum_scale = momentum_scale.max(scale);
-        let total: glam::DVec3 = (0..p.len()).map(|i| f64::from(p.mass[i]) * p.velocity[i].as_dvec3()).sum();
-        momentum = momentum.max(total.length());
+        largest_scale = largest_scale.max(momentum_scale(p));
+        momentum = momentum.max(linear_momentum(p).length());
     }
     let p = run.sim.particles();
     let (wax_face, metal_face) = faces(p);
@@ -1088,7 +1086,7 @@ surface_transfer = 0.0
     };
     let metrics = vec![
         Metric::against("gap change / spacing", gap_change / spacing, 0.0),
-        Metric::against("max |Σ m v| / max Σ m |v|", momentum / momentum_scale.max(f64::MIN_POSITIVE), 0.0),
+        Metric::against("max |Σ m v| / max Σ m |v|", momentum / largest_scale.max(f64::MIN_POSITIVE), 0.0),
         Metric::against("aluminium face layer T at 2 s, °C", layer_temperature(1, metal_face), contact_temperature),
         Metric::against("wax face layer T at 2 s, °C", layer_temperature(0, wax_face), wax_layer_reference),
     ];
@@ -1548,16 +1546,21 @@ fn momentum(case: Case, variant: Variant, level: usize, spacing: f64) -> Result<
         };
         *v = Vec3::new(r(), r(), r()) * 0.2;
     }
-    let total = |sim: &Simulation| -> glam::DVec3 {
-        let p = sim.particles();
-        (0..p.len()).map(|i| f64::from(p.mass[i]) * p.velocity[i].as_dvec3()).sum()
-    };
-    let p = run.sim.particles();
-    let scale: f64 = (0..p.len()).map(|i| f64::from(p.mass[i]) * f64::from(p.velocity[i].length())).sum();
-    let before = total(&run.sim);
+    let scale = momentum_scale(run.sim.particles());
+    let before = linear_momentum(run.sim.particles());
     run.frame()?;
-    let drift = (total(&run.sim) - before).length() / scale;
+    let drift = (linear_momentum(run.sim.particles()) - before).length() / scale;
     Ok(run.result(variant.label(), level, spacing, ErrorNorms::scalar(drift), case.bound_for(variant), Vec::new()))
+}
+
+/// Σ m v, kg·m/s, in f64.
+fn linear_momentum(p: &crate::sim::Particles) -> glam::DVec3 {
+    (0..p.len()).map(|i| f64::from(p.mass[i]) * p.velocity[i].as_dvec3()).sum()
+}
+
+/// Σ m |v|, kg·m/s: the scale a momentum drift is measured against.
+fn momentum_scale(p: &crate::sim::Particles) -> f64 {
+    (0..p.len()).map(|i| f64::from(p.mass[i]) * f64::from(p.velocity[i].length())).sum()
 }
 
 /// The contact cases' block side, m.
@@ -1618,18 +1621,13 @@ temperature = {{ uniform = 20.0 }}
                 }
             }
         }
-        let total = |sim: &Simulation| -> glam::DVec3 {
-            let p = sim.particles();
-            (0..p.len()).map(|i| f64::from(p.mass[i]) * p.velocity[i].as_dvec3()).sum()
-        };
-        let p = run.sim.particles();
-        let scale: f64 = (0..p.len()).map(|i| f64::from(p.mass[i]) * f64::from(p.velocity[i].length())).sum();
-        let before = total(&run.sim);
+        let scale = momentum_scale(run.sim.particles());
+        let before = linear_momentum(run.sim.particles());
         let mut drift = 0.0f64;
         let mut slowest_metal = f64::INFINITY;
         while !run.sim.finished() {
             run.frame()?;
-            drift = drift.max((total(&run.sim) - before).length() / scale);
+            drift = drift.max((linear_momentum(run.sim.particles()) - before).length() / scale);
             let p = run.sim.particles();
             let metal: Vec<usize> = (0..p.len()).filter(|&i| p.object[i] == 0).collect();
             let speed = metal.iter().map(|&i| f64::from(p.velocity[i].x)).sum::<f64>() / metal.len().max(1) as f64;
