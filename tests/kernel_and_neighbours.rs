@@ -93,7 +93,7 @@ fn neighbour_grid_matches_brute_force() {
     let mut grid = SpatialGrid::default();
     grid.build(&points, radius);
     let mut lists = NeighbourLists::default();
-    find_neighbours(&points, &points, &grid, radius, true, &Periodicity::NONE, &mut lists);
+    find_neighbours(&points, &grid, radius, true, &Periodicity::NONE, &mut lists);
     let mut pairs = 0;
     for (i, p) in points.iter().enumerate() {
         let mut expected: Vec<u32> = (0..points.len() as u32)
@@ -123,7 +123,7 @@ fn periodic_neighbour_search_matches_minimum_image_brute_force() {
     let mut grid = SpatialGrid::default();
     grid.build(&points, radius);
     let mut lists = NeighbourLists::default();
-    find_neighbours(&points, &points, &grid, radius, true, &periodicity, &mut lists);
+    find_neighbours(&points, &grid, radius, true, &periodicity, &mut lists);
     let mut across = 0;
     for (i, p) in points.iter().enumerate() {
         let mut expected: Vec<u32> = (0..points.len() as u32)

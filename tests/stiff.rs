@@ -225,3 +225,63 @@ friction = 0.0
     eprintln!("dam break: {substeps} substeps, worst solve error {:e}, mean {:e}, max {:e}, front at {front} m", worst.0, worst.1, worst.2);
     assert!(front > 0.2, "front at {front} m");
 }
+
+/// A water column at 1 cm spacing released for 0.4 s: ν T / Δx² = 0.004, under the 0.01 at which
+/// `viscosity = "auto"` leaves a Newtonian term out. Left out, the flow is that of the explicit
+/// viscous run until the front meets the far wall (t ≤ 0.12 s; after the splash the two runs
+/// part as any two perturbed runs of a splash do): kinetic energy within 0.1 % at every frame.
+/// Over the whole run the viscous run's dissipation, ∫ Σ m v · a_visc dt (frame-end power times
+/// the frame time), stays under what the threshold's reasoning allows a flow of features ten
+/// spacings across: 2 ν T (2π / 10 Δx)² = 0.32 % of its peak kinetic energy. The same scene 100 times as
+/// viscous (ν T / Δx² = 0.4) keeps its viscosity, and `"off"` is refused for a yield-stress
+/// material, naming the field.
+#[test]
+fn a_negligible_newtonian_viscosity_is_left_out_without_changing_the_flow() {
+    let scene = |viscosity: &str, consistency: f64, yield_stress: f64| {
+        format!(
+            r#"
+[scene]
+particle_spacing = 0.01
+fps = 25
+frames = 11
+[solver]
+viscosity = "{viscosity}"
+[[material]]
+name = "water"
+density = 1000
+yield_stress = {yield_stress}
+consistency = {consistency}
+[[object]]
+name = "column"
+material = "water"
+primitive = {{ box = {{ min = [0.0, 0.0, 0.0], max = [0.1, 0.05, 0.1] }} }}
+[[collider]]
+box = {{ min = [0.0, 0.0, 0.0], max = [0.3, 0.05, 0.2] }}
+friction = 0.0
+"#
+        )
+    };
+    assert!(!common::scene(&scene("auto", 1e-3, 0.0)).computes_viscosity());
+    assert!(common::scene(&scene("explicit", 1e-3, 0.0)).computes_viscosity());
+    assert!(common::scene(&scene("auto", 0.1, 0.0)).computes_viscosity());
+    let mut inviscid = common::simulation(&scene("auto", 1e-3, 0.0));
+    let mut viscous = common::simulation(&scene("explicit", 1e-3, 0.0));
+    let (mut worst_energy, mut dissipated, mut peak) = (0.0f64, 0.0f64, 0.0f64);
+    while !inviscid.finished() {
+        let a = inviscid.advance_frame().unwrap().clone();
+        let b = viscous.advance_frame().unwrap().kinetic_energy;
+        let p = viscous.particles();
+        let power: f64 = (0..p.len()).map(|i| f64::from(p.mass[i] * p.velocity[i].dot(viscous.explicit_viscous_acceleration()[i]))).sum();
+        dissipated -= power / 25.0;
+        peak = peak.max(b);
+        if a.time <= 0.12 + 1e-9 && b > 0.0 {
+            worst_energy = worst_energy.max((a.kinetic_energy / b - 1.0).abs());
+        }
+    }
+    eprintln!("negligible viscosity left out: kinetic energy within {worst_energy:e} before the splash; viscous dissipation {:e} of the peak kinetic energy", dissipated / peak);
+    assert!(worst_energy < 1e-3, "kinetic energy {worst_energy}");
+    let allowed = 2.0 * 0.004 * (std::f64::consts::TAU / 10.0).powi(2);
+    assert!(dissipated.abs() < allowed * peak, "dissipated {dissipated} J against a peak of {peak} J");
+    let refused = viscomelt::scene::from_toml_str(&scene("off", 1.0, 5.0), viscomelt::scene::SceneSource::default()).unwrap_err().to_string();
+    assert!(refused.contains("[solver]") && refused.contains("viscosity") && refused.contains("Newtonian"), "{refused}");
+}

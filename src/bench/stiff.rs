@@ -41,6 +41,7 @@ impl Variant {
             ViscositySolver::Explicit => "explicit",
             ViscositySolver::Implicit => "implicit",
             ViscositySolver::Auto => "auto",
+            ViscositySolver::Off => "off",
         };
         let rigid = match self.rigid {
             RigidMode::Auto => "+rigid",

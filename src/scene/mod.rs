@@ -191,6 +191,12 @@ pub enum PressureSolver {
     Dfsph,
 }
 
+/// ν T / Δx² under which `viscosity = "auto"` leaves a Newtonian scene's viscous term out
+/// ([`Scene::computes_viscosity`]). Over the whole animation T, a flow feature L = 10 Δx
+/// across would lose the fraction ν T (2π/L)² < 0.4 % of its velocity to viscosity; only
+/// particle-scale noise would be damped more (the operator's weight sum is about 10 ν/Δx²).
+pub const NEGLIGIBLE_VISCOUS_DIFFUSION: f64 = 0.01;
+
 /// How the viscous term is integrated.
 #[derive(Debug, Clone, Copy, Serialize, Deserialize, PartialEq, Eq, Default)]
 #[serde(rename_all = "snake_case")]
@@ -199,9 +205,12 @@ pub enum ViscositySolver {
     Explicit,
     /// Backward Euler solved by conjugate gradient (Weiler et al. 2018).
     Implicit,
-    /// Implicit where the explicit viscous limit would be the smallest step limit.
+    /// Implicit where the explicit viscous limit would be the smallest step limit; left out
+    /// where it is negligible ([`Scene::computes_viscosity`]).
     #[default]
     Auto,
+    /// No viscous term: an inviscid fluid, without collider friction (a viscous drag here).
+    Off,
 }
 
 /// How the viscous term ∇·(η (∇v + ∇vᵀ))/ρ is discretised.
@@ -631,6 +640,32 @@ impl Scene {
         let first = uniform.next().flatten();
         let isothermal = first.is_some() && uniform.all(|t| t == first);
         exchange || !isothermal
+    }
+
+    /// Whether the viscous term (and the collider friction, a viscous drag) is computed: not
+    /// with `viscosity = "off"`, nor with `"auto"` when every material is Newtonian and the
+    /// most viscous one would diffuse momentum over the whole animation by less than
+    /// [`NEGLIGIBLE_VISCOUS_DIFFUSION`] of a particle spacing squared (ν T / Δx²): a term that
+    /// cannot move the flow at the resolution the scene resolves. Water at centimetre spacings
+    /// (ν = 1e-6 m²/s) is inviscid by this measure; every melt is not.
+    pub fn computes_viscosity(&self) -> bool {
+        match self.solver.viscosity {
+            ViscositySolver::Off => false,
+            ViscositySolver::Explicit | ViscositySolver::Implicit => true,
+            ViscositySolver::Auto => {
+                let mut kinematic = 0.0f64;
+                for material in &self.materials {
+                    let p = material.resolve();
+                    if !p.is_newtonian() {
+                        return true;
+                    }
+                    kinematic = kinematic.max(p.consistency / p.density);
+                }
+                let duration = f64::from(self.scene.frames.saturating_sub(1)) / self.scene.fps;
+                let spacing = self.scene.particle_spacing;
+                kinematic * duration >= NEGLIGIBLE_VISCOUS_DIFFUSION * spacing * spacing
+            }
+        }
     }
 
     /// Thermal settings in force (defaults where `[thermal]` is absent).

@@ -121,6 +121,13 @@ impl Preset {
     }
 }
 
+impl MaterialProperties {
+    /// Whether η does not depend on the strain rate (τ0 = 0 and n = 1: η = K).
+    pub fn is_newtonian(&self) -> bool {
+        self.yield_stress == 0.0 && self.power_index == 1.0
+    }
+}
+
 impl super::MaterialSpec {
     /// Resolves the spec: its own fields, then its preset's, then [`DEFAULT`].
     pub fn resolve(&self) -> MaterialProperties {

@@ -2,7 +2,7 @@
 
 use std::collections::HashSet;
 
-use super::{PrimitiveSpec, Scene, SceneError, TemperatureSpec};
+use super::{PrimitiveSpec, Scene, SceneError, TemperatureSpec, ViscositySolver};
 
 /// Most worker threads a scene may ask for: beyond it the number is a mistake, and starting that many
 /// threads would itself take the machine down before failing.
@@ -89,6 +89,12 @@ impl Scene {
         check.positive("[solver]", "viscosity_tolerance", solver.viscosity_tolerance)?;
         if solver.viscosity_max_iterations == 0 {
             return Err(check.fail("[solver]", "viscosity_max_iterations", "must be at least 1"));
+        }
+        if solver.viscosity == ViscositySolver::Off
+            && let Some(material) = self.materials.iter().find(|m| !m.resolve().is_newtonian())
+        {
+            let message = format!("\"off\" leaves out the viscosity, but material {:?} is not Newtonian: its flow is its viscosity", material.name);
+            return Err(check.fail("[solver]", "viscosity", message));
         }
         if let Some(c) = solver.sound_speed {
             check.positive("[solver]", "sound_speed", c)?;

@@ -67,17 +67,18 @@ impl Methods {
         let solver = &scene.solver;
         let motion = solver.motion;
         let heat = scene.needs_heat_solve();
-        let non_newtonian = scene.materials.iter().any(|m| !super::rheology::Gnf::of(&m.resolve()).is_newtonian());
+        let non_newtonian = scene.materials.iter().any(|m| !m.resolve().is_newtonian());
+        let viscous = scene.computes_viscosity();
         Self {
             motion,
             temperature: scene.has_temperature(),
             heat,
             heat_sources: heat && scene.thermal.as_ref().is_some_and(|t| !t.sources.is_empty()),
             implicit_heat: heat && matches!(solver.heat, HeatSolver::Implicit | HeatSolver::Auto),
-            implicit_viscosity: motion && solver.viscosity != ViscositySolver::Explicit,
+            implicit_viscosity: motion && viscous && solver.viscosity != ViscositySolver::Explicit,
             dfsph: motion && solver.pressure == PressureSolver::Dfsph,
             non_newtonian,
-            strain_rate: non_newtonian || (motion && solver.viscous_operator == ViscousOperator::Strain),
+            strain_rate: viscous && (non_newtonian || (motion && solver.viscous_operator == ViscousOperator::Strain)),
             rigid: motion && solver.rigid == RigidMode::Auto,
             export_velocity: scene.wants(crate::scene::PointAttribute::Velocity),
             export_temperature: scene.wants(crate::scene::PointAttribute::Temperature),

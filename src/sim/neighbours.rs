@@ -16,8 +16,11 @@ pub struct SpatialGrid {
     cell_size: f32,
     /// (cell key, particle index), sorted by key.
     entries: Vec<(u64, u32)>,
-    /// Open-addressing table of occupied cells: key, first entry, entry count.
-    table: Vec<(u64, u32, u32)>,
+    /// The position of each entry's particle, in entry order: the candidate scan reads them
+    /// in sequence instead of gathering them from the particle order.
+    points: Vec<Vec3>,
+    /// Open-addressing table of occupied cells: key, first entry.
+    table: Vec<(u64, u32)>,
     mask: usize,
     /// 64 − log2(table size): Fibonacci hashing keeps the high bits of the product, which
     /// depend on every bit of the key.
@@ -25,10 +28,11 @@ pub struct SpatialGrid {
 }
 
 impl SpatialGrid {
-    /// Bytes per bucketed particle: its (cell key, index) entry ([`super::memory`]).
-    pub const BYTES_PER_ENTRY: usize = size_of::<(u64, u32)>();
+    /// Bytes per bucketed particle: its (cell key, index) entry and its position
+    /// ([`super::memory`]).
+    pub const BYTES_PER_ENTRY: usize = size_of::<(u64, u32)>() + size_of::<Vec3>();
     /// Bytes per slot of the cell table, which has 2 to 4 slots per occupied cell.
-    pub const BYTES_PER_SLOT: usize = size_of::<(u64, u32, u32)>();
+    pub const BYTES_PER_SLOT: usize = size_of::<(u64, u32)>();
 }
 
 const EMPTY: u64 = u64::MAX;
@@ -59,12 +63,14 @@ impl SpatialGrid {
         self.entries.clear();
         self.entries.par_extend(positions.par_iter().enumerate().map(|(i, &p)| (pack(cell_of(p, cell_size)), i as u32)));
         self.entries.par_sort_unstable();
+        self.points.clear();
+        self.points.par_extend(self.entries.par_iter().map(|&(_, i)| positions[i as usize]));
         let cells = self.entries.chunk_by(|a, b| a.0 == b.0).count();
         let capacity = (2 * cells).next_power_of_two().max(16);
         self.mask = capacity - 1;
         self.shift = 64 - capacity.trailing_zeros();
         self.table.clear();
-        self.table.resize(capacity, (EMPTY, 0, 0));
+        self.table.resize(capacity, (EMPTY, 0));
         let mut start = 0u32;
         for run in self.entries.chunk_by(|a, b| a.0 == b.0) {
             let key = run[0].0;
@@ -72,39 +78,48 @@ impl SpatialGrid {
             while self.table[slot].0 != EMPTY {
                 slot = (slot + 1) & self.mask;
             }
-            self.table[slot] = (key, start, run.len() as u32);
+            self.table[slot] = (key, start);
             start += run.len() as u32;
         }
     }
 
+    /// The index of the first entry of the cell `key`, if the cell is occupied.
     #[inline]
-    fn cell(&self, key: u64) -> &[(u64, u32)] {
+    fn first_entry(&self, key: u64) -> Option<usize> {
         let mut slot = slot_of(key, self.shift);
         loop {
-            let (k, start, count) = self.table[slot];
+            let (k, start) = self.table[slot];
             if k == key {
-                return &self.entries[start as usize..(start + count) as usize];
+                return Some(start as usize);
             }
             if k == EMPTY {
-                return &[];
+                return None;
             }
             slot = (slot + 1) & self.mask;
         }
     }
 
-    /// Calls `visit` with every bucketed particle in the 27 cells around `position`.
+    /// Calls `visit` with the index and position of every bucketed particle in the 27 cells
+    /// around `position`, column by column and in key order within each. The three cells of a column along z have
+    /// consecutive keys, so their entries are one run of the sorted entries: one table lookup
+    /// finds the run's start (a second or third only where the lower cells are empty), and
+    /// the run is read until its keys pass the column's top cell.
     #[inline]
-    pub fn for_each_candidate(&self, position: Vec3, mut visit: impl FnMut(u32)) {
+    pub fn for_each_candidate(&self, position: Vec3, mut visit: impl FnMut(u32, Vec3)) {
         if self.entries.is_empty() {
             return;
         }
         let [cx, cy, cz] = cell_of(position, self.cell_size);
         for dx in -1..=1 {
             for dy in -1..=1 {
-                for dz in -1..=1 {
-                    for &(_, index) in self.cell(pack([cx + dx, cy + dy, cz + dz])) {
-                        visit(index);
-                    }
+                let column = [cx + dx, cy + dy];
+                let top = pack([column[0], column[1], cz + 1]);
+                let Some(start) = (-1..=1).find_map(|dz| self.first_entry(pack([column[0], column[1], cz + dz]))) else {
+                    continue;
+                };
+                let run = self.entries[start..].iter().take_while(|(key, _)| *key <= top);
+                for (&(_, index), &point) in run.zip(&self.points[start..]) {
+                    visit(index, point);
                 }
             }
         }
@@ -174,15 +189,13 @@ pub struct Neighbourhood {
     pub boundary: NeighbourLists,
 }
 
-/// Finds, for each of `queries`, the `targets` within `radius` (strictly closer, through the
-/// nearest image along the periodic axes of `periodicity`), skipping the query itself when
-/// `same_set` (queries and targets are one array).
+/// Finds, for each of `queries`, the particles of `grid` within `radius` (strictly closer,
+/// through the nearest image along the periodic axes of `periodicity`), skipping the query
+/// itself when `same_set` (the grid was built over the queries).
 ///
-/// Reads `queries`, `targets` and a `grid` built over `targets` with cell size ≥ `radius`;
-/// writes `out`.
+/// Reads `queries` and a `grid` built with cell size ≥ `radius`; writes `out`.
 pub fn find_neighbours(
     queries: &[Vec3],
-    targets: &[Vec3],
     grid: &SpatialGrid,
     radius: f32,
     same_set: bool,
@@ -205,8 +218,8 @@ pub fn find_neighbours(
                 let (shifts, count) = periodicity.image_shifts(p, radius);
                 for &shift in &shifts[..count] {
                     let q = p + shift;
-                    grid.for_each_candidate(q, |j| {
-                        if (!same_set || j != i) && (targets[j as usize] - q).length_squared() < radius_squared {
+                    grid.for_each_candidate(q, |j, target| {
+                        if (!same_set || j != i) && (target - q).length_squared() < radius_squared {
                             indices.push(j);
                         }
                     });

@@ -30,11 +30,6 @@ impl Gnf {
         }
     }
 
-    /// Whether η does not depend on the strain rate (τ0 = 0 and n = 1: η = K).
-    pub fn is_newtonian(&self) -> bool {
-        self.yield_stress == 0.0 && self.power_index == 1.0
-    }
-
     /// γ̇1 = (τ0/K)^(1/n): the strain rate where the power-law stress equals the yield stress, 1/s.
     pub fn yield_strain_rate(&self) -> f64 {
         (self.yield_stress / self.consistency).powf(1.0 / self.power_index)
@@ -112,7 +107,6 @@ mod tests {
         let power = Gnf { yield_stress: 0.0, consistency: 2.0, power_index: 0.5 };
         assert!((power.viscosity(4.0, 10.0) - 2.0 * 4.0f64.powf(-0.5)).abs() < 1e-12);
         let newtonian = Gnf { yield_stress: 0.0, consistency: 0.3, power_index: 1.0 };
-        assert!(newtonian.is_newtonian());
         for rate in [1e-6, 1.0, 1e4] {
             assert_eq!(newtonian.viscosity(rate, 5.0), 0.3);
         }

@@ -89,6 +89,9 @@ pub struct Settings {
     pub rigid_creep_fraction: f64,
     /// Viscosity solver as asked for.
     pub viscosity: ViscositySolver,
+    /// Whether the viscous term and the collider friction are computed
+    /// ([`crate::Scene::computes_viscosity`]).
+    pub viscous: bool,
     /// Discretisation of the viscous term.
     pub viscous_operator: ViscousOperator,
     /// Response of the pair Laplacian on the rest lattice
@@ -293,7 +296,7 @@ impl Simulation {
             (10.0 * free_fall.max(initial_speed)).max(1.0)
         }) as f32;
 
-        let non_newtonian = materials.iter().any(|m| !m.gnf.is_newtonian());
+        let non_newtonian = materials.iter().any(|m| !m.properties.is_newtonian());
         let periodicity = scene.domain.as_ref().map_or(Periodicity::NONE, |domain| {
             let min = Vec3::new(domain.min[0] as f32, domain.min[1] as f32, domain.min[2] as f32);
             let max = Vec3::new(domain.max[0] as f32, domain.max[1] as f32, domain.max[2] as f32);
@@ -331,6 +334,7 @@ impl Simulation {
             rigid: scene.solver.rigid,
             rigid_creep_fraction: scene.solver.rigid_creep_fraction,
             viscosity: scene.solver.viscosity,
+            viscous: scene.computes_viscosity(),
             viscous_operator: scene.solver.viscous_operator,
             lattice_response: kernel.pair_laplacian_lattice_response(particle_spacing, viscosity::PAIR_REGULARISATION * particle_spacing * particle_spacing),
             viscosity_tolerance: scene.solver.viscosity_tolerance,
@@ -396,7 +400,7 @@ impl Simulation {
     pub fn memory_estimate(&self, methods: &super::memory::Methods) -> super::memory::MemoryEstimate {
         let support_radius = self.settings.kernel.support_radius();
         let mut lists = super::neighbours::NeighbourLists::default();
-        find_neighbours(&self.particles.position, &self.boundary.position, &self.boundary_grid, support_radius, false, &self.settings.periodicity, &mut lists);
+        find_neighbours(&self.particles.position, &self.boundary_grid, support_radius, false, &self.settings.periodicity, &mut lists);
         let wall_pairs = lists.pair_count() as f64;
         super::memory::MemoryEstimate::new(methods, self.particles.len(), self.boundary.len(), wall_pairs, support_radius, self.settings.particle_spacing)
     }
@@ -629,7 +633,7 @@ impl Simulation {
         if dfsph {
             self.correct_divergence();
         }
-        if self.settings.non_newtonian || (motion && self.settings.viscous_operator == ViscousOperator::Strain) {
+        if self.settings.viscous && (self.settings.non_newtonian || (motion && self.settings.viscous_operator == ViscousOperator::Strain)) {
             self.update_viscosity();
         }
         if motion && self.settings.rigid == RigidMode::Auto {
@@ -650,7 +654,7 @@ impl Simulation {
     /// along the Morton curve every [`REORDER_INTERVAL`] steps (with every per-particle array
     /// that outlives a step). Without motion the lists never change and are built once.
     fn update_neighbours(&mut self) {
-        let Self { settings, particles, rest_density, source_power_density, held, boundary, boundary_grid, scratch, neighbourhood, clock, .. } = self;
+        let Self { settings, particles, rest_density, source_power_density, held, boundary_grid, scratch, neighbourhood, clock, .. } = self;
         let support_radius = settings.kernel.support_radius();
         Self::timed(&mut self.run_times, Stage::Neighbours, || {
             if settings.motion && clock.steps % REORDER_INTERVAL == 0 {
@@ -680,8 +684,8 @@ impl Simulation {
             }
             neighbourhood.grid.build(&particles.position, support_radius);
             let periodicity = &settings.periodicity;
-            find_neighbours(&particles.position, &particles.position, &neighbourhood.grid, support_radius, true, periodicity, &mut neighbourhood.fluid);
-            find_neighbours(&particles.position, &boundary.position, boundary_grid, support_radius, false, periodicity, &mut neighbourhood.boundary);
+            find_neighbours(&particles.position, &neighbourhood.grid, support_radius, true, periodicity, &mut neighbourhood.fluid);
+            find_neighbours(&particles.position, boundary_grid, support_radius, false, periodicity, &mut neighbourhood.boundary);
         });
         self.neighbours_current = !self.settings.motion;
     }
@@ -819,8 +823,10 @@ impl Simulation {
                 .zip(scratch.explicit_viscous.par_iter_mut())
                 .enumerate()
                 .map(|(i, (a, viscous))| {
-                    let weight;
-                    (*viscous, weight) = viscosity::viscous_acceleration(i, fluid, walls, terms, velocity);
+                    let mut weight = 0.0;
+                    if settings.viscous {
+                        (*viscous, weight) = viscosity::viscous_acceleration(i, fluid, walls, terms, velocity);
+                    }
                     *a = gravity;
                     if wcsph {
                         *a += pressure::pressure_acceleration(i, fluid, walls, density, pressure_field);
@@ -844,8 +850,9 @@ impl Simulation {
         }
         let explicit_limits = StepLimits { force: force_limit(max_total_acceleration), ..*limits };
         let implicit_limits = StepLimits { force: force_limit(max_acceleration), viscous: f64::INFINITY, ..*limits };
-        let implicit = match settings.viscosity {
-            ViscositySolver::Explicit => false,
+        let implicit = settings.viscous
+            && match settings.viscosity {
+            ViscositySolver::Explicit | ViscositySolver::Off => false,
             ViscositySolver::Implicit => true,
             ViscositySolver::Auto => implicit_limits.smallest().0 > explicit_limits.smallest().0,
         };

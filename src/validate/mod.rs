@@ -175,6 +175,7 @@ impl Variant {
                     ViscositySolver::Explicit => "visc-explicit",
                     ViscositySolver::Implicit => "visc-implicit",
                     ViscositySolver::Auto => "visc-auto",
+                    ViscositySolver::Off => "visc-off",
                 }
                 .to_owned(),
             );
