@@ -179,27 +179,23 @@ friction = 0.5
     assert!(hot_median > 0.015, "hot top median displacement {hot_median} m");
 }
 
-/// A water dam break (10 × 5 × 10 cm column in a 30 cm tank, 5 mm spacing) with DFSPH: every
-/// constant-density solve of the first 0.4 s ends within its tolerance (the solve's own
-/// measure, the mean predicted compression), and the density measured at each frame, after the
-/// positions moved, stays within 3× the tolerance in the mean and 10 % at the worst particle.
-#[test]
-fn dfsph_keeps_the_density_error_within_its_tolerance_on_a_dam_break() {
-    let tolerance = 1e-3f64;
-    let text = format!(
+/// A 10 × 5 × 10 cm column of a Newtonian-or-Bingham "water" (`consistency`, Pa·s;
+/// `yield_stress`, Pa) released in a 30 cm free-slip tank for 0.4 s at 25 fps, with
+/// `solver_lines` in `[solver]`.
+fn water_column(particle_spacing: f64, solver_lines: &str, consistency: f64, yield_stress: f64) -> String {
+    format!(
         r#"
 [scene]
-particle_spacing = 0.005
+particle_spacing = {particle_spacing}
 fps = 25
 frames = 11
 [solver]
-pressure = "dfsph"
-density_tolerance = {tolerance}
+{solver_lines}
 [[material]]
 name = "water"
 density = 1000
-yield_stress = 0.0
-consistency = 0.001
+yield_stress = {yield_stress}
+consistency = {consistency}
 [[object]]
 name = "column"
 material = "water"
@@ -208,7 +204,17 @@ primitive = {{ box = {{ min = [0.0, 0.0, 0.0], max = [0.1, 0.05, 0.1] }} }}
 box = {{ min = [0.0, 0.0, 0.0], max = [0.3, 0.05, 0.2] }}
 friction = 0.0
 "#
-    );
+    )
+}
+
+/// A water dam break (10 × 5 × 10 cm column in a 30 cm tank, 5 mm spacing) with DFSPH: every
+/// constant-density solve of the first 0.4 s ends within its tolerance (the solve's own
+/// measure, the mean predicted compression), and the density measured at each frame, after the
+/// positions moved, stays within 3× the tolerance in the mean and 10 % at the worst particle.
+#[test]
+fn dfsph_keeps_the_density_error_within_its_tolerance_on_a_dam_break() {
+    let tolerance = 1e-3f64;
+    let text = water_column(0.005, &format!("pressure = \"dfsph\"\ndensity_tolerance = {tolerance}"), 0.001, 0.0);
     let mut sim = common::simulation(&text);
     let mut worst = (0.0f64, 0.0f64, 0.0f64);
     let mut substeps = 0;
@@ -232,35 +238,12 @@ friction = 0.0
 /// part as any two perturbed runs of a splash do): kinetic energy within 0.1 % at every frame.
 /// Over the whole run the viscous run's dissipation, ∫ Σ m v · a_visc dt (frame-end power times
 /// the frame time), stays under what the threshold's reasoning allows a flow of features ten
-/// spacings across: 2 ν T (2π / 10 Δx)² = 0.32 % of its peak kinetic energy. The same scene 100 times as
-/// viscous (ν T / Δx² = 0.4) keeps its viscosity, and `"off"` is refused for a yield-stress
-/// material, naming the field.
+/// spacings across: 2 ν T (2π / 10 Δx)² = 0.32 % of its peak kinetic energy. The same scene
+/// 100 times as viscous (ν T / Δx² = 0.4) keeps its viscosity, and `"off"` is refused for a
+/// yield-stress material, naming the field.
 #[test]
 fn a_negligible_newtonian_viscosity_is_left_out_without_changing_the_flow() {
-    let scene = |viscosity: &str, consistency: f64, yield_stress: f64| {
-        format!(
-            r#"
-[scene]
-particle_spacing = 0.01
-fps = 25
-frames = 11
-[solver]
-viscosity = "{viscosity}"
-[[material]]
-name = "water"
-density = 1000
-yield_stress = {yield_stress}
-consistency = {consistency}
-[[object]]
-name = "column"
-material = "water"
-primitive = {{ box = {{ min = [0.0, 0.0, 0.0], max = [0.1, 0.05, 0.1] }} }}
-[[collider]]
-box = {{ min = [0.0, 0.0, 0.0], max = [0.3, 0.05, 0.2] }}
-friction = 0.0
-"#
-        )
-    };
+    let scene = |viscosity: &str, consistency: f64, yield_stress: f64| water_column(0.01, &format!("viscosity = \"{viscosity}\""), consistency, yield_stress);
     assert!(!common::scene(&scene("auto", 1e-3, 0.0)).computes_viscosity());
     assert!(common::scene(&scene("explicit", 1e-3, 0.0)).computes_viscosity());
     assert!(common::scene(&scene("auto", 0.1, 0.0)).computes_viscosity());
@@ -272,7 +255,7 @@ friction = 0.0
         let b = viscous.advance_frame().unwrap().kinetic_energy;
         let p = viscous.particles();
         let power: f64 = (0..p.len()).map(|i| f64::from(p.mass[i] * p.velocity[i].dot(viscous.explicit_viscous_acceleration()[i]))).sum();
-        dissipated -= power / 25.0;
+        dissipated -= power / viscous.settings().fps;
         peak = peak.max(b);
         if a.time <= 0.12 + 1e-9 && b > 0.0 {
             worst_energy = worst_energy.max((a.kinetic_energy / b - 1.0).abs());

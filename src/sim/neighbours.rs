@@ -100,10 +100,10 @@ impl SpatialGrid {
     }
 
     /// Calls `visit` with the index and position of every bucketed particle in the 27 cells
-    /// around `position`, column by column and in key order within each. The three cells of a column along z have
-    /// consecutive keys, so their entries are one run of the sorted entries: one table lookup
-    /// finds the run's start (a second or third only where the lower cells are empty), and
-    /// the run is read until its keys pass the column's top cell.
+    /// around `position`, column by column and in key order within each. The three cells of a
+    /// column along z have consecutive keys, so their entries are one run of the sorted
+    /// entries: one table lookup finds the run's start (a second or third only where the lower
+    /// cells are empty), and the run is read until its keys pass the column's top cell.
     #[inline]
     pub fn for_each_candidate(&self, position: Vec3, mut visit: impl FnMut(u32, Vec3)) {
         if self.entries.is_empty() {

@@ -823,10 +823,8 @@ impl Simulation {
                 .zip(scratch.explicit_viscous.par_iter_mut())
                 .enumerate()
                 .map(|(i, (a, viscous))| {
-                    let mut weight = 0.0;
-                    if settings.viscous {
-                        (*viscous, weight) = viscosity::viscous_acceleration(i, fluid, walls, terms, velocity);
-                    }
+                    let weight;
+                    (*viscous, weight) = if settings.viscous { viscosity::viscous_acceleration(i, fluid, walls, terms, velocity) } else { (Vec3::ZERO, 0.0) };
                     *a = gravity;
                     if wcsph {
                         *a += pressure::pressure_acceleration(i, fluid, walls, density, pressure_field);
@@ -852,12 +850,12 @@ impl Simulation {
         let implicit_limits = StepLimits { force: force_limit(max_acceleration), viscous: f64::INFINITY, ..*limits };
         let implicit = settings.viscous
             && match settings.viscosity {
-            ViscositySolver::Explicit | ViscositySolver::Off => false,
-            ViscositySolver::Implicit => true,
-            ViscositySolver::Auto => implicit_limits.smallest().0 > explicit_limits.smallest().0,
-        };
+                ViscositySolver::Explicit | ViscositySolver::Off => false,
+                ViscositySolver::Implicit => true,
+                ViscositySolver::Auto => implicit_limits.smallest().0 > explicit_limits.smallest().0,
+            };
         *limits = if implicit { implicit_limits } else { explicit_limits };
-        if !implicit {
+        if settings.viscous && !implicit {
             scratch.acceleration.par_iter_mut().zip(scratch.explicit_viscous.par_iter()).for_each(|(a, v)| *a += *v);
         }
         for (a, _) in scratch.acceleration.iter_mut().zip(&self.held).filter(|(_, h)| **h) {
