@@ -165,23 +165,26 @@ primitive = { box = { min = [0.0, 0.0, 0.0], max = [0.04, 0.04, 0.04] } }
     assert!(worst < 1e-3 * 0.005, "largest deviation {worst:e} m");
 }
 
-/// Rigid bodies of different density in contact (`viscomelt validate --case contact-momentum` at
-/// its coarsest, the rigid–rigid series): a rigid aluminium cube pressed into a frozen wax cube keeps
-/// Σ m v to 1e-5 of Σ m |v0| with every solver pairing (measured 3e-8 to 1.4e-7). The aluminium
-/// must also have met the wax: DFSPH stops the pair together (0.75 of the start speed, a perfectly
-/// inelastic hit, 2700/3600), WCSPH's stiff equation of state bounces them elastically (0.50).
-/// The rigid–fluid series is not asserted: the implicit viscosity solve gives the rigid body no
-/// reaction (open, in the report).
+/// Bodies of different density in contact (`viscomelt validate --case contact-momentum` at its
+/// coarsest): a rigid aluminium cube pressed into a wax cube, frozen (rigid–rigid) or liquid
+/// (rigid–fluid), keeps Σ m v to 1e-5 of Σ m |v0| with every solver pairing (measured 4e-8 to
+/// 6e-6; the rigid–fluid pair was 0.33 while the implicit viscosity solve gave the body no
+/// reaction). The aluminium must also have met the wax: it slows to the shared speed of a
+/// perfectly inelastic hit, 2700/3600 = 0.75 of its start, within 0.05, except WCSPH's
+/// rigid–rigid pair, whose stiff equation of state bounces them elastically (0.50 measured).
 #[test]
 fn momentum_is_conserved_through_contact_of_unequal_densities() {
     use viscomelt::validate::{Case, Variant};
     for variant in [Variant::DFSPH_IMPLICIT, Variant::WCSPH_IMPLICIT, Variant::DFSPH_EXPLICIT, Variant::WCSPH_EXPLICIT] {
         let results = Case::ContactMomentum.run(variant, 0).expect("contact-momentum");
-        let r = results.iter().find(|r| r.series.ends_with("rigid-rigid")).expect("the rigid-rigid series");
-        let slowest = r.metrics[0].value;
-        eprintln!("{}: momentum drift {:.3e}, slowest aluminium speed ratio {slowest:.4}", r.series, r.error.e2);
-        assert!(r.error.e2 < 1e-5, "{}: |ΔΣ m v| / Σ m |v0| = {}", r.series, r.error.e2);
-        let expected = if r.series.starts_with("dfsph") { 0.75 } else { 0.5 };
-        assert!((slowest - expected).abs() < 0.05, "{}: the aluminium slowed to {slowest} of its speed", r.series);
+        assert_eq!(results.len(), 2, "the rigid-rigid and rigid-fluid series");
+        for r in results {
+            let slowest = r.metrics[0].value;
+            eprintln!("{}: momentum drift {:.3e}, slowest aluminium speed ratio {slowest:.4}", r.series, r.error.e2);
+            assert!(r.error.e2 < 1e-5, "{}: |ΔΣ m v| / Σ m |v0| = {}", r.series, r.error.e2);
+            let elastic = r.series.starts_with("wcsph") && r.series.ends_with("rigid-rigid");
+            let expected = if elastic { 0.5 } else { 0.75 };
+            assert!((slowest - expected).abs() < 0.05, "{}: the aluminium slowed to {slowest} of its speed", r.series);
+        }
     }
 }

@@ -173,7 +173,8 @@ friction = 1.0
 
 /// The heap cases of `viscomelt validate` at their coarsest resolution (10 particles across H).
 /// A yield-stress cylinder under its yield stress moves less than 0.1 spacing after 0.5 s (DFSPH and
-/// WCSPH; measured 2.6e-5 and 1.3e-3 spacing). One above it slumps to within 5 % of H of Pashias et
+/// WCSPH; measured 0 with both: it is one rigid body, which the ground contact holds exactly; 2.6e-5
+/// and 1.3e-3 spacing before that contact). One above it slumps to within 5 % of H of Pashias et
 /// al.'s s' = 0.472 and then changes height by under 0.1 spacing over the last second, with both
 /// solvers (measured s' = 0.481 and 0.002 spacing with WCSPH, 0.482 and 0.013 with the default
 /// DFSPH, whose slump crept past 0.649 before the viscous solve saw the pressure).

@@ -179,6 +179,63 @@ friction = 0.5
     assert!(hot_median > 0.015, "hot top median displacement {hot_median} m");
 }
 
+/// A frozen block (J = 1e8, 6 × 4 × 2 cm at 5 mm) on the ground under gravity tilted by θ: a
+/// rigid body on an incline with Coulomb friction μ = f/(1 − f). Below the friction angle
+/// (tan θ < μ) it sticks; above it slides with a = g (sin θ − μ cos θ) from rest. Bounds: stuck,
+/// the mean displacement stays under 1e-3 spacing in 0.1 s (measured 3e-7); sliding, the mean
+/// velocity at 0.1 s is within 3 % of a t (measured −0.1 % frictionless at 30°, −0.3 % at 60°
+/// with f = 0.5, −1.6 % at 40° with f = 0.4).
+#[test]
+fn a_frozen_block_on_an_incline_sticks_below_the_friction_angle_and_slides_above_it() {
+    let (spacing, gravity) = (0.005f64, 9.81f64);
+    for (angle_deg, friction) in [(30.0f64, 0.5f64), (60.0, 0.5), (30.0, 0.0), (40.0, 0.4)] {
+        let (sin, cos) = angle_deg.to_radians().sin_cos();
+        let text = format!(
+            r#"
+[scene]
+particle_spacing = {spacing}
+fps = 20
+frames = 3
+gravity = [{gx}, 0.0, {gz}]
+[[material]]
+name = "wax"
+preset = "paraffin_wax"
+jump_solid = 1e8
+[[object]]
+name = "block"
+material = "wax"
+primitive = {{ box = {{ min = [0.0, 0.0, 0.0], max = [0.06, 0.04, 0.02] }} }}
+temperature = {{ uniform = 20.0 }}
+[[collider]]
+ground = {{ height = 0.0 }}
+friction = {friction}
+"#,
+            gx = gravity * sin,
+            gz = -gravity * cos
+        );
+        let mut sim = common::simulation(&text);
+        let start = positions_by_id(&sim);
+        while !sim.finished() {
+            sim.advance_frame().unwrap();
+        }
+        assert_eq!(sim.frame_stats().rigid_particles, sim.particles().len(), "θ = {angle_deg}°: the block is one rigid body");
+        let p = sim.particles();
+        let mean = |values: &mut dyn Iterator<Item = f64>| values.sum::<f64>() / p.len() as f64;
+        let start_of = |id: i64| start.iter().find(|(k, _)| *k == id).expect("particle ids persist").1;
+        let displacement = mean(&mut (0..p.len()).map(|i| f64::from((p.position[i] - start_of(p.id[i])).length())));
+        let speed = mean(&mut p.velocity.iter().map(|v| f64::from(v.x)));
+        let coulomb = friction / (1.0 - friction);
+        let time = sim.clock().time;
+        let expected = gravity * (sin - coulomb * cos).max(0.0) * time;
+        eprintln!("θ = {angle_deg}°, f = {friction}: mean displacement {displacement:e} m, speed {speed:.4} m/s against {expected:.4}");
+        if expected == 0.0 {
+            assert!(displacement < 1e-3 * spacing, "θ = {angle_deg}°, f = {friction}: stuck block moved {displacement} m");
+        } else {
+            assert!((speed / expected - 1.0).abs() < 0.03, "θ = {angle_deg}°, f = {friction}: {speed} m/s against {expected}");
+        }
+    }
+}
+
 /// A 10 × 5 × 10 cm column of a Newtonian-or-Bingham "water" (`consistency`, Pa·s;
 /// `yield_stress`, Pa) released in a 30 cm free-slip tank for 0.4 s at 25 fps, with
 /// `solver_lines` in `[solver]`.

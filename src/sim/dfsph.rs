@@ -90,6 +90,12 @@ pub struct DfsphScratch {
 }
 
 impl DfsphScratch {
+    /// The gain on each particle's push against the colliders in the last iteration of the last
+    /// constant-density solve with rigid clusters ([`RigidClusters::pressure_gain`]).
+    pub fn collider_gain(&self) -> &[f32] {
+        &self.gain
+    }
+
     /// Bytes per particle: α, κ, Σκ, the carried κ and the gain ([`super::memory`]).
     pub const BYTES_PER_PARTICLE: usize = 5 * size_of::<f32>();
     /// Bytes per fluid pair: the pair gradient.

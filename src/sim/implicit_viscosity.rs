@@ -151,6 +151,46 @@ fn apply(fluid: FluidView<'_>, boundary: BoundaryView<'_>, terms: ViscousTerms<'
     });
 }
 
+/// The reaction of the last [`solve`] on the rigid rows (`rigid[j]`): each gets dt times the
+/// viscous acceleration of its pairs with the solved rows, at the solved velocities, added to
+/// `velocity`. The solve held the rigid rows as moving walls, so the momentum their fluid
+/// neighbours took from them has to be handed back: the pair coefficients mᵢwᵢⱼ are symmetric,
+/// so this is exactly minus what the fluid rows gained from those pairs, and projecting the
+/// clusters afterwards ([`super::rigid::RigidClusters::project`]) gives each body its share.
+/// Held rows (fixed, not rigid) take none: they are driven.
+///
+/// Reads `fluid`, `terms`, `rigid`, the weights left in `scratch`; writes `velocity` of the
+/// rigid rows (through the scratch's product vector, free after the solve).
+pub fn react_on_rigid_rows(fluid: FluidView<'_>, terms: ViscousTerms<'_>, rigid: &[bool], dt: f32, velocity: &mut [Vec3], scratch: &mut ViscositySolverScratch) {
+    let ViscositySolverScratch { pair_weight: pair, product: reaction, .. } = scratch;
+    if rigid.is_empty() || pair.len() != fluid.neighbours.indices.len() {
+        return;
+    }
+    let strain = terms.operator == ViscousOperator::Strain;
+    let solved = &*velocity;
+    reaction.resize(solved.len(), Vec3::ZERO);
+    reaction.par_iter_mut().enumerate().for_each(|(j, change)| {
+        *change = Vec3::ZERO;
+        if !rigid[j] {
+            return;
+        }
+        let (xj, vj) = (fluid.position[j], solved[j]);
+        let start = fluid.neighbours.offsets[j] as usize;
+        for (k, &i) in fluid.neighbours.of(j).iter().enumerate() {
+            let i = i as usize;
+            if terms.is_rigid(i) {
+                continue;
+            }
+            let (w, offset) = (pair[start + k], fluid.offset(xj, i));
+            *change += dt * pair_acceleration(strain, w, vj, solved[i], offset);
+            if strain && !terms.rotation.is_empty() {
+                *change += dt * w * (0.5 * (terms.rotation[j] + terms.rotation[i])).cross(offset);
+            }
+        }
+    });
+    velocity.par_iter_mut().zip(reaction.par_iter()).for_each(|(v, change)| *v += *change);
+}
+
 /// Mass-weighted dot product Σ mᵢ aᵢ·bᵢ in f64.
 fn dot(mass: &[f32], a: &[Vec3], b: &[Vec3]) -> f64 {
     ordered_sum(a.len(), |i| f64::from(mass[i]) * f64::from(a[i].dot(b[i])))

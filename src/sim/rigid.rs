@@ -29,7 +29,6 @@ use super::material::Material;
 use super::neighbours::NeighbourLists;
 use super::rheology;
 use super::view::{BoundaryView, FluidView};
-use super::viscosity::ViscousTerms;
 
 /// Below this jump number a material is never treated as rigid (see the module docs).
 pub const MIN_RIGID_JUMP: f64 = 1.0e4;
@@ -227,79 +226,68 @@ impl RigidClusters {
         self.set_velocities(&motions, position, velocity);
     }
 
-    /// Collider friction on the clusters, implicit at the body level: each cluster's rigid
-    /// motion U = (V, ω) solves (M₆ − dt K₆) U′ = M₆ U, where K₆ gathers the collider term of
-    /// its members, fᵢ = mᵢ Σᵦ Aᵢᵦ vᵢ with vᵢ = V + ω × rᵢ ([`ViscousTerms::wall_drag`],
-    /// friction × the member's own η): the same drag a fluid
-    /// particle feels, summed over the body as force and torque. M₆ − dt K₆ is symmetric
-    /// positive definite, so a frozen body on a collider sticks (as a frozen fluid particle
-    /// would) however stiff it is. Expects velocities already rigid ([`Self::project`]).
+    /// The members' velocities back to the rigid motion of their start-of-step velocities
+    /// `start`: the implicit viscosity solve meets each body as the last step left it (its
+    /// contacts held it there), not kicked by a load that this step's pressure and contacts will
+    /// carry. Kicked, a body resting on the ground would meet the melt it carries falling at
+    /// g dt, and the solve's reaction would hand it the weight of that melt, which the melt's
+    /// own pressure holds up ([`super::dfsph::carry_pressure`]); the melt in turn would be dragged
+    /// down the body every step. [`Self::kick`] adds the kick back after the solve.
     ///
-    /// Reads `fluid` (start-of-step positions, masses), `boundary`, `terms`; writes `velocity`
-    /// of the cluster members.
-    pub fn apply_wall_friction(&self, fluid: FluidView<'_>, boundary: BoundaryView<'_>, terms: ViscousTerms<'_>, dt: f32, velocity: &mut [Vec3]) {
+    /// Reads `position`, `mass`, `start`; writes `velocity` of the members.
+    pub fn restart(&self, position: &[Vec3], mass: &[f32], start: &[Vec3], velocity: &mut [Vec3]) {
+        let rigid = &self.rigid;
+        velocity.par_iter_mut().zip(start.par_iter()).enumerate().for_each(|(i, (v, v0))| {
+            if rigid[i] {
+                *v = *v0;
+            }
+        });
+        self.project(position, mass, velocity);
+    }
+
+    /// vᵢ += dt aᵢ on the members, then their rigid motion ([`Self::project`]): with
+    /// [`Self::restart`] before the viscous solve, the body ends with P(v0 + r + dt a), as if it
+    /// had been kicked first.
+    ///
+    /// Reads `acceleration`, `position`, `mass`; writes `velocity` of the members.
+    pub fn kick(&self, dt: f32, acceleration: &[Vec3], position: &[Vec3], mass: &[f32], velocity: &mut [Vec3]) {
+        let rigid = &self.rigid;
+        velocity.par_iter_mut().zip(acceleration.par_iter()).enumerate().for_each(|(i, (v, a))| {
+            if rigid[i] {
+                *v += dt * *a;
+            }
+        });
+        self.project(position, mass, velocity);
+    }
+
+    /// Contact of the clusters with the colliders, as rigid bodies: non-penetration and Coulomb
+    /// friction at the members pressed against a collider, solved by sequential impulses on
+    /// each body (Catto, "Iterative dynamics with temporal coherence", GDC 2005; the projected
+    /// Gauss–Seidel of Erleben 2007). The density solve stops a body on a collider only up to
+    /// its tolerance, which is a mean over every particle, so a body under a sustained torque or
+    /// drag (melt flowing down one side of it) kept sinking at one edge and sliding at its base.
+    /// After every other velocity change of the step, each contact's normal velocity is made
+    /// non-negative and its tangential velocity zero, within the cone |λₜ| ≤ μ (λₙ + sᵢ), where
+    /// sᵢ is the normal impulse the pressure already gave the member this step and
+    /// μ = f/(1 − f) for the collider's friction f (0: frictionless; 0.5: μ = 1; 1: no slip).
+    /// Only members with a positive pressure and collider neighbours are contacts: no load, no
+    /// friction, and a body above the ground falls freely. Each body is solved in member order,
+    /// so the result does not depend on the thread count.
+    ///
+    /// Reads `fluid` (start-of-step positions, masses, rest densities), `boundary`, `contact`;
+    /// writes `velocity` of the cluster members.
+    pub fn hold_on_colliders(&self, fluid: FluidView<'_>, boundary: BoundaryView<'_>, contact: ColliderContact<'_>, velocity: &mut [Vec3]) {
         if self.cluster_count() == 0 {
             return;
         }
-        let kernel = fluid.kernel;
-        let dt = f64::from(dt);
         let motions: Vec<ClusterMotion> = (0..self.cluster_count())
             .into_par_iter()
             .map(|c| {
                 let members = self.members_of(c);
                 let mut motion = ClusterMotion::of(members, fluid.position, fluid.mass, velocity);
-                // System matrix M₆ − dt K₆, row-major 6 × 6, and right-hand side M₆ U.
-                let mut system = [[0.0f64; 6]; 6];
-                for k in 0..3 {
-                    system[k][k] = motion.mass;
-                    for l in 0..3 {
-                        system[3 + k][3 + l] = motion.inertia.col(l)[k];
-                    }
-                }
-                let angular = motion.inertia * motion.spin;
-                let mut rhs = [
-                    motion.mass * motion.linear.x,
-                    motion.mass * motion.linear.y,
-                    motion.mass * motion.linear.z,
-                    angular.x,
-                    angular.y,
-                    angular.z,
-                ];
-                let mut touching = false;
-                for &i in members {
-                    let i = i as usize;
-                    let xi = fluid.position[i];
-                    let mut drag = DMat3::ZERO;
-                    for &b in boundary.neighbours.of(i) {
-                        let b = b as usize;
-                        let friction = terms.friction[boundary.collider[b] as usize];
-                        let offset = fluid.wall_offset(xi, boundary.position[b]);
-                        let w = terms.wall_weight(kernel, i, offset, boundary.volume[b], friction);
-                        if w != 0.0 {
-                            drag += terms.wall_drag(w, offset).as_dmat3();
-                        }
-                    }
-                    if drag == DMat3::ZERO {
-                        continue;
-                    }
-                    touching = true;
-                    // K₆ block of member i: mᵢ [[A, −A R], [R A, −R A R]], R = [rᵢ]×.
-                    let a = f64::from(fluid.mass[i]) * drag;
-                    let r = cross_matrix(xi.as_dvec3() - motion.centre);
-                    let blocks = [[a, -(a * r)], [r * a, -(r * a * r)]];
-                    for (bi, row) in blocks.iter().enumerate() {
-                        for (bj, block) in row.iter().enumerate() {
-                            for k in 0..3 {
-                                for l in 0..3 {
-                                    system[3 * bi + k][3 * bj + l] -= dt * block.col(l)[k];
-                                }
-                            }
-                        }
-                    }
-                }
-                if touching && let Some(u) = solve6(system, &mut rhs) {
-                    motion.linear = DVec3::new(u[0], u[1], u[2]);
-                    motion.spin = DVec3::new(u[3], u[4], u[5]);
+                let contacts: Vec<Contact> = members.iter().filter_map(|&i| Contact::of(i as usize, fluid, boundary, contact, motion.centre)).collect();
+                if !contacts.is_empty() {
+                    motion.resolve_contacts(&contacts);
                 }
                 motion
             })
@@ -397,35 +385,128 @@ impl ClusterMotion {
     }
 }
 
-/// [r]×: the matrix with [r]× v = r × v.
-fn cross_matrix(r: DVec3) -> DMat3 {
-    DMat3::from_cols(DVec3::new(0.0, r.z, -r.y), DVec3::new(-r.z, 0.0, r.x), DVec3::new(r.y, -r.x, 0.0))
+/// The inputs of [`RigidClusters::hold_on_colliders`] besides the views and the velocities.
+#[derive(Debug, Clone, Copy)]
+pub struct ColliderContact<'a> {
+    /// Friction f of each collider, 0–1.
+    pub friction: &'a [f32],
+    /// The step's pressure of each particle, Pa.
+    pub pressure: &'a [f32],
+    /// Densities at the start of the step, kg/m³.
+    pub density: &'a [f32],
+    /// The gain the density solve gave each particle's push against the colliders (empty: 1).
+    pub gain: &'a [f32],
+    /// The step, s.
+    pub dt: f32,
 }
 
-/// Solves the 6 × 6 system by Gaussian elimination with partial pivoting; `None` if singular.
-fn solve6(mut a: [[f64; 6]; 6], b: &mut [f64; 6]) -> Option<[f64; 6]> {
-    for col in 0..6 {
-        let pivot = (col..6).max_by(|&x, &y| a[x][col].abs().total_cmp(&a[y][col].abs()))?;
-        if a[pivot][col].abs() < f64::MIN_POSITIVE {
+/// Sequential-impulse sweeps over a body's contacts; they stop earlier once no impulse changes
+/// by more than [`CONTACT_TOLERANCE`] of the body's momentum and support.
+const CONTACT_SWEEPS: usize = 64;
+const CONTACT_TOLERANCE: f64 = 1.0e-6;
+
+/// One member pressed against a collider.
+#[derive(Debug, Clone, Copy)]
+struct Contact {
+    /// Arm from the body's centre of mass, m.
+    arm: DVec3,
+    /// Unit normal out of the collider.
+    normal: DVec3,
+    /// The pressure's normal impulse on the member this step, N·s.
+    support: f64,
+    /// Coulomb coefficient μ.
+    coulomb: f64,
+}
+
+impl Contact {
+    /// Member `i` as a contact, if it has collider neighbours and a positive pressure: the
+    /// normal is −Σᵦ Vᵦ∇Wᵢᵦ normalised, the support dt mᵢ gᵢ (pᵢ/ρᵢ²) |Σᵦ ρ0ᵢVᵦ∇Wᵢᵦ| (the
+    /// collider term of the pressure push, [`super::dfsph`] and [`super::pressure`]).
+    fn of(i: usize, fluid: FluidView<'_>, boundary: BoundaryView<'_>, contact: ColliderContact<'_>, centre: DVec3) -> Option<Self> {
+        let pressure = contact.pressure.get(i).copied().unwrap_or(0.0);
+        if pressure <= 0.0 || boundary.neighbours.of(i).is_empty() {
             return None;
         }
-        a.swap(col, pivot);
-        b.swap(col, pivot);
-        for row in col + 1..6 {
-            let factor = a[row][col] / a[col][col];
-            let pivot_row = a[col];
-            for (entry, pivot_entry) in a[row].iter_mut().zip(pivot_row).skip(col) {
-                *entry -= factor * pivot_entry;
+        let xi = fluid.position[i];
+        let (mut gradient, mut friction) = (Vec3::ZERO, 0.0f32);
+        for &b in boundary.neighbours.of(i) {
+            let b = b as usize;
+            let offset = fluid.wall_offset(xi, boundary.position[b]);
+            gradient += fluid.rest_density[i] * boundary.volume[b] * fluid.kernel.gradient(offset, offset.length());
+            friction = friction.max(contact.friction[boundary.collider[b] as usize]);
+        }
+        let strength = f64::from(gradient.length());
+        if strength == 0.0 {
+            return None;
+        }
+        let gain = f64::from(contact.gain.get(i).copied().unwrap_or(1.0));
+        let kappa = f64::from(pressure) / f64::from(contact.density[i]).powi(2);
+        let friction = f64::from(friction);
+        Some(Self {
+            arm: xi.as_dvec3() - centre,
+            normal: -gradient.as_dvec3() / strength,
+            support: f64::from(contact.dt) * f64::from(fluid.mass[i]) * gain * kappa * strength,
+            coulomb: if friction >= 1.0 { f64::INFINITY } else { friction / (1.0 - friction) },
+        })
+    }
+}
+
+impl ClusterMotion {
+    /// Velocity of the body point at `arm`.
+    fn point_velocity(&self, arm: DVec3) -> DVec3 {
+        self.linear + self.spin.cross(arm)
+    }
+
+    /// Applies the impulse `impulse` at `arm`.
+    fn apply_impulse(&mut self, inverse_inertia: DMat3, arm: DVec3, impulse: DVec3) {
+        self.linear += impulse / self.mass;
+        self.spin += inverse_inertia * arm.cross(impulse);
+    }
+
+    /// 1/(1/M + (r × d)·I⁻¹(r × d)): the mass the body shows to an impulse along `direction` at `arm`.
+    fn effective_mass(&self, inverse_inertia: DMat3, arm: DVec3, direction: DVec3) -> f64 {
+        let twist = arm.cross(direction);
+        1.0 / (1.0 / self.mass + twist.dot(inverse_inertia * twist))
+    }
+
+    /// Sequential impulses on `contacts` ([`RigidClusters::hold_on_colliders`]): accumulated
+    /// normal impulses kept non-negative, accumulated tangential ones inside the friction cone.
+    fn resolve_contacts(&mut self, contacts: &[Contact]) {
+        let inverse_inertia = self.inertia.inverse();
+        let mut normal_impulse = vec![0.0f64; contacts.len()];
+        let mut tangential_impulse = vec![DVec3::ZERO; contacts.len()];
+        let support: f64 = contacts.iter().map(|c| c.support).sum();
+        let scale = CONTACT_TOLERANCE * (self.mass * self.linear.length() + support).max(f64::MIN_POSITIVE);
+        for _ in 0..CONTACT_SWEEPS {
+            let mut largest_change = 0.0f64;
+            for (k, c) in contacts.iter().enumerate() {
+                let approach = self.point_velocity(c.arm).dot(c.normal);
+                let total = (normal_impulse[k] - approach * self.effective_mass(inverse_inertia, c.arm, c.normal)).max(0.0);
+                let change = total - normal_impulse[k];
+                normal_impulse[k] = total;
+                self.apply_impulse(inverse_inertia, c.arm, change * c.normal);
+                largest_change = largest_change.max(change.abs());
+
+                let velocity = self.point_velocity(c.arm);
+                let slip = velocity - velocity.dot(c.normal) * c.normal;
+                let speed = slip.length();
+                if speed == 0.0 {
+                    continue;
+                }
+                let direction = slip / speed;
+                let wanted = tangential_impulse[k] - speed * self.effective_mass(inverse_inertia, c.arm, direction) * direction;
+                let limit = c.coulomb * (normal_impulse[k] + c.support);
+                let total = if wanted.length() > limit { wanted * (limit / wanted.length()) } else { wanted };
+                let change = total - tangential_impulse[k];
+                tangential_impulse[k] = total;
+                self.apply_impulse(inverse_inertia, c.arm, change);
+                largest_change = largest_change.max(change.length());
             }
-            b[row] -= factor * b[col];
+            if largest_change <= scale {
+                break;
+            }
         }
     }
-    let mut x = [0.0; 6];
-    for row in (0..6).rev() {
-        let tail: f64 = (row + 1..6).map(|k| a[row][k] * x[k]).sum();
-        x[row] = (b[row] - tail) / a[row][row];
-    }
-    Some(x)
 }
 
 fn outer(a: DVec3, b: DVec3) -> DMat3 {

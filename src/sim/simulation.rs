@@ -17,7 +17,7 @@ use super::dfsph::{self, PressureControl};
 use super::neighbours::{Neighbourhood, SpatialGrid, find_neighbours, morton_order};
 use super::particles::{Boundary, Particles};
 use super::pressure;
-use super::rigid::RigidCriterion;
+use super::rigid::{ColliderContact, RigidCriterion};
 use super::scratch::Scratch;
 use super::setup::{self, Containment};
 use super::stats::{FrameStats, Stage, StageTimes};
@@ -908,14 +908,21 @@ impl Simulation {
     /// half a support radius. Motion, in order:
     ///
     /// 1. v* = v + dt a (the explicit accelerations of stage 7);
-    /// 2. rigid clusters take the rigid motion of their momentum (Carlson et al. 2004), then
-    ///    feel the collider friction implicitly as bodies;
+    /// 2. rigid clusters take the rigid motion of their momentum (Carlson et al. 2004); with
+    ///    implicit viscosity that of their start-of-step momentum, their kick deferred
+    ///    ([`super::rigid::RigidClusters::restart`]);
     /// 3. implicit viscosity: v′ = (I − dt A)⁻¹ (v* + dt s) on the fluid rows (Weiler et al. 2018);
     ///    with DFSPH about v* plus the last step's pressure push, which is withdrawn after
-    ///    it ([`dfsph::carry_pressure`]: the viscous stress meets the pressure it must balance);
+    ///    it ([`dfsph::carry_pressure`]: the viscous stress meets the pressure it must balance).
+    ///    The rigid rows are its moving walls; each body then takes the solve's reaction, the
+    ///    momentum its fluid neighbours took from it
+    ///    ([`implicit_viscosity::react_on_rigid_rows`]), and its kick
+    ///    ([`super::rigid::RigidClusters::kick`]);
     /// 4. DFSPH: the constant-density solve on v′ (Bender & Koschier 2017, Algorithm 3), which
     ///    projects the rigid clusters after every iteration;
-    /// 5. x += dt v, and the containment safety net.
+    /// 5. rigid clusters pressed against a collider: non-penetration and Coulomb friction by
+    ///    sequential impulses ([`super::rigid::RigidClusters::hold_on_colliders`]);
+    /// 6. x += dt v, and the containment safety net.
     ///
     /// Then the temperatures: T += dt · time_scale · dT/dt, or with implicit heat the
     /// backward-Euler solve on the start-of-step positions ([`implicit_heat::solve`]).
@@ -1006,8 +1013,11 @@ impl Simulation {
                 integrate::kick(step, acceleration, &mut particles.velocity);
                 if rigid_motion {
                     Self::timed(times, Stage::Rigid, || {
-                        rigid.project(saved_position, &particles.mass, &mut particles.velocity);
-                        rigid.apply_wall_friction(fluid, walls, terms, step, &mut particles.velocity);
+                        if implicit_viscosity {
+                            rigid.restart(saved_position, &particles.mass, saved_velocity, &mut particles.velocity);
+                        } else {
+                            rigid.project(saved_position, &particles.mass, &mut particles.velocity);
+                        }
                     });
                 }
                 if implicit_viscosity {
@@ -1026,6 +1036,12 @@ impl Simulation {
                         implicit_viscosity::solve(fluid, walls, terms, viscosity_control(step), predicted_velocity, &mut particles.velocity, viscosity_solver)
                     });
                     counters.cg_iterations += report.iterations;
+                    if rigid_motion {
+                        Self::timed(times, Stage::Rigid, || {
+                            implicit_viscosity::react_on_rigid_rows(fluid, terms, &rigid.rigid, step, &mut particles.velocity, viscosity_solver);
+                            rigid.project(saved_position, &particles.mass, &mut particles.velocity);
+                        });
+                    }
                     viscous_acceleration
                         .par_iter_mut()
                         .enumerate()
@@ -1036,6 +1052,9 @@ impl Simulation {
                     if viscous_load {
                         Self::timed(times, Stage::Pressure, || dfsph::push_carried_pressure(fluid, walls, fixed, step, -1.0, &mut particles.velocity, dfsph_scratch));
                     }
+                    if rigid_motion {
+                        Self::timed(times, Stage::Rigid, || rigid.kick(step, acceleration, saved_position, &particles.mass, &mut particles.velocity));
+                    }
                 }
                 if dfsph {
                     let report = Self::timed(times, Stage::Pressure, || {
@@ -1044,6 +1063,12 @@ impl Simulation {
                     });
                     counters.pressure_iterations += report.iterations;
                     counters.density_solve_error = counters.density_solve_error.max(report.error);
+                }
+                if rigid_motion {
+                    Self::timed(times, Stage::Rigid, || {
+                        let contact = ColliderContact { friction: collider_friction, pressure, density, gain: if dfsph { dfsph_scratch.collider_gain() } else { &[] }, dt: step };
+                        rigid.hold_on_colliders(fluid, walls, contact, &mut particles.velocity);
+                    });
                 }
                 integrate::drift(step, &particles.velocity, &rigid.rigid, &mut particles.position);
                 rigid.drift(step, &particles.mass, &mut particles.position, &mut particles.velocity);

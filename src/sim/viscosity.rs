@@ -251,7 +251,9 @@ pub fn viscous_acceleration(
         };
         weight += terms.diagonal_of(w, offset);
     }
-    for &b in boundary.neighbours.of(i) {
+    // A rigid body meets the colliders as a body ([`super::rigid::RigidClusters::hold_on_colliders`]).
+    let walls = if terms.is_rigid(i) { &[][..] } else { boundary.neighbours.of(i) };
+    for &b in walls {
         let b = b as usize;
         let offset = fluid.wall_offset(xi, boundary.position[b]);
         let w = terms.wall_weight(kernel, i, offset, boundary.volume[b], terms.friction[boundary.collider[b] as usize]);

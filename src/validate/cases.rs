@@ -290,7 +290,7 @@ impl Case {
             Case::TwoDensityContact => (0.1, "the issue's contact criterion: the number-density form (Solenthaler & Pajarola 2008) sees no interface pressure where the mass-weighted sum pushed the blocks apart (before it, at 1 mm, the gap grew by 7.5 mm in 1 s with DFSPH)"),
             Case::TwoLayerRest => (0.5, "V10's discretisation error (its rows measure 0.20–0.32 at 4 mm) in each layer; the lower layer, under the upper one's load, reads steeper still at 4 mm (the worse layer measured 0.28–0.43 over the four series there, over V10's 0.35 in one of them; 0.22–0.30 at 3.3 mm and 0.11–0.22 at 2.9 mm): not understood, open. What the case checks first is the interface: each layer's own ρ g to that accuracy, no particle more than half a spacing across the interface, and rest"),
             Case::Momentum => (1e-5, "f32 round-off, as tests/conservation.rs"),
-            Case::ContactMomentum => (1e-5, "f32 round-off, as the momentum case. Open: the rigid-fluid series creates momentum (measured 0.33 of Σ m |v0|): the implicit viscosity solve holds rigid rows as moving walls and gives the bodies no reaction"),
+            Case::ContactMomentum => (1e-5, "f32 round-off, as the momentum case (the rigid-fluid series read 0.33 while the implicit viscosity solve gave the body no reaction to the fluid it drags)"),
             Case::AngularMomentum => (1e-4, "f32 positions and a CG tolerance of 1e-6, as tests/conservation.rs"),
             Case::RigidRotation => (1e-3, "centrifugal expansion at Mach ω R / c ≈ 0.015 and f32 round-off"),
             Case::Galilean => (1e-3, "f32 relative positions feed the stiff equation of state, as tests/conservation.rs"),

@@ -56,10 +56,12 @@ def clip_files(usd_path):
     return sorted((usd_path.parent / f"{usd_path.stem}.frames").glob(f"{usd_path.stem}.[0-9]*.usdc"))
 
 
-def check_bake(obj, bake_dir, stem, spacing, particle_range, cold_motion_limit):
+def check_bake(obj, bake_dir, stem, spacing, particle_range, cold_motion_limit=None, cold_tip=None):
     """Asserts the cache files, the imported point cloud bound to frames 10..14, that the hot top
-    flowed while the cold bottom kept its shape, and that the cold bottom moved less than
-    `cold_motion_limit` (m, 95th percentile); returns the imported point cloud."""
+    flowed while the cold bottom kept its shape and stayed above the ground, and either that the
+    cold bottom moved less than `cold_motion_limit` (m, 95th percentile) or, with `cold_tip` =
+    (axis, distance), that its centre moved along +axis by more than `distance` (m); returns the
+    imported point cloud."""
     settings = obj.viscomelt
     usd_path = Path(bake_dir) / f"{stem}.usd"
     assert Path(settings.cache_usd_path) == usd_path
@@ -114,7 +116,15 @@ def check_bake(obj, bake_dir, stem, spacing, particle_range, cold_motion_limit):
     assert hot_motion > spacing, hot_motion
     assert hot_flow > 0.5 * spacing, hot_flow
     assert cold_flow < 0.05 * spacing, cold_flow
-    assert cold_motion < cold_motion_limit, cold_motion
+    # The ground holds the frozen part up: no cold particle below its plane (z = 0).
+    assert last[cold][:, 2].min() >= 0.0, last[cold][:, 2].min()
+    if cold_motion_limit is not None:
+        assert cold_motion < cold_motion_limit, cold_motion
+    if cold_tip is not None:
+        axis, distance = cold_tip
+        shift = last[cold][:, axis].mean() - first[cold][:, axis].mean()
+        print(f"{stem}: cold centre moved {shift:.5f} m along axis {axis}")
+        assert shift > distance, shift
     return cloud
 
 
@@ -281,9 +291,11 @@ def test_bake_suzanne_gradient(empty_scene, tmp_path):
     spacing = 0.01
     configure(obj, tmp_path, spacing)
     assert bpy.ops.viscomelt.bake() == {"FINISHED"}
-    # Suzanne rests on her chin: the solid base may tip as one body (measured: about 1.4° and 2 mm in
-    # 4 frames), but does not flow and stays within half a spacing.
-    check_bake(obj, tmp_path, "Suzanne", spacing, (1000, 3000), cold_motion_limit=0.5 * spacing)
+    # Suzanne stands on her chin with her centre of mass 5 cm behind it (+y): her frozen lower head
+    # (1,220 of 2,170 particles) tips backwards as one rigid body, pivoting on the chin, which the
+    # ground holds up and friction keeps from sliding. The cold chin's centre moves back by a
+    # spacing in 4 frames (measured 10.0 mm); it must move back by more than half a spacing.
+    check_bake(obj, tmp_path, "Suzanne", spacing, (1000, 3000), cold_tip=(1, 0.5 * spacing))
 
 
 def test_bake_bunny_vertex_group(empty_scene, tmp_path):
