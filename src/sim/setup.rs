@@ -384,10 +384,18 @@ pub enum Containment {
     None,
 }
 
+/// How far a collider's boundary layer sits behind its surface, in spacings: half a spacing for
+/// ground planes and box walls, so that a lattice resting on them is at its natural distance (the
+/// layer takes the place of the first missing lattice layer); none for meshes, sampled on their
+/// surface.
+pub fn wall_layer_depth(collider: &ColliderSpec) -> f32 {
+    if collider.ground.is_some() || collider.box_walls.is_some() { 0.5 } else { 0.0 }
+}
+
 /// Samples every collider as boundary particles at `spacing` and computes their Akinci volumes.
 ///
-/// Ground planes span `reach` (see [`reach_of`]); box walls and ground planes sit half a spacing
-/// beyond the surface so that a lattice resting on it is at its natural distance.
+/// Ground planes span `reach` (see [`reach_of`]); box walls and ground planes sit
+/// [`wall_layer_depth`] beyond the surface.
 pub fn sample_colliders(
     scene: &Scene,
     colliders: &[ColliderSpec],
@@ -401,12 +409,13 @@ pub fn sample_colliders(
     for (index, collider) in colliders.iter().enumerate() {
         let mut points = Vec::new();
         if let Some(ground) = &collider.ground {
-            let level = ground.height as f32 - 0.5 * spacing;
+            let level = ground.height as f32 - wall_layer_depth(collider) * spacing;
             plane_grid(reach.0, reach.1, 2, level, spacing, &mut points);
             containment.push(Containment::Ground { height: ground.height as f32 });
         } else if let Some(walls) = &collider.box_walls {
             let (lo, hi) = (vec3(walls.min), vec3(walls.max));
-            let offset = if walls.inside { 0.5 * spacing } else { -0.5 * spacing };
+            let depth = wall_layer_depth(collider) * spacing;
+            let offset = if walls.inside { depth } else { -depth };
             let (outer_lo, outer_hi) = (lo - Vec3::splat(offset), hi + Vec3::splat(offset));
             for axis in 0..3 {
                 plane_grid(outer_lo, outer_hi, axis, outer_lo[axis], spacing, &mut points);

@@ -162,6 +162,9 @@ pub struct Simulation {
     colliders: Vec<ColliderState>,
     collider_temperature: Vec<Option<f64>>,
     collider_friction: Vec<f32>,
+    /// The viscous drag coefficient of each collider's boundary particles: friction × the
+    /// no-slip mirror factor ([`no_slip_mirror`]).
+    collider_wall_drag: Vec<f32>,
     neighbourhood: Neighbourhood,
     scratch: Scratch,
     clock: Clock,
@@ -356,6 +359,7 @@ impl Simulation {
         };
         let collider_temperature = colliders.iter().map(|c| c.temperature).collect();
         let collider_friction = colliders.iter().map(|c| c.friction).collect();
+        let collider_wall_drag = scene.colliders.iter().zip(&colliders).map(|(spec, c)| c.friction * no_slip_mirror(setup::wall_layer_depth(spec))).collect();
         let mut simulation = Self {
             settings,
             materials,
@@ -369,6 +373,7 @@ impl Simulation {
             colliders,
             collider_temperature,
             collider_friction,
+            collider_wall_drag,
             neighbourhood: Neighbourhood::default(),
             scratch: Scratch::default(),
             clock: Clock { time: 0.0, frame: 1, steps: 0 },
@@ -807,7 +812,7 @@ impl Simulation {
             density: &scratch.density,
             viscosity: &scratch.viscosity,
             rotation: &scratch.rotation,
-            friction: &self.collider_friction,
+            friction: &self.collider_wall_drag,
             smoothing_length_squared: settings.particle_spacing * settings.particle_spacing,
             lattice_response: settings.lattice_response,
             rigid: &scratch.rigid.rigid,
@@ -937,6 +942,7 @@ impl Simulation {
             boundary,
             colliders,
             collider_friction,
+            collider_wall_drag,
             collider_temperature,
             scratch,
             neighbourhood,
@@ -1000,7 +1006,7 @@ impl Simulation {
             density,
             viscosity,
             rotation,
-            friction: collider_friction,
+            friction: collider_wall_drag,
             smoothing_length_squared: settings.particle_spacing * settings.particle_spacing,
             lattice_response: settings.lattice_response,
             rigid: fixed,
@@ -1218,4 +1224,17 @@ fn contain(colliders: &[ColliderState], particle_spacing: f32, position: &mut [V
             }
         }
     });
+}
+
+/// The factor on a collider's viscous drag that puts a no-slip wall at the collider's surface,
+/// not at its boundary particles (Morris, Fox & Zhu, J. Comput. Phys. 136, 1997, §3: the
+/// boundary particles carry the fluid's velocity mirrored through the surface,
+/// v_b = −(d_b/d_i) vᵢ, so the pair's relative velocity is vᵢ (1 + d_b/d_i)). The layer sits
+/// `depth` spacings behind the surface ([`setup::wall_layer_depth`]) and, with a support of two
+/// spacings, only the first fluid layer, half a spacing in front of it, reaches it: the factor is
+/// 1 + depth/½. A drag on boundary particles at rest put the no-slip plane half a spacing below
+/// a ground: a film h thick then carried the flux of one h + ½ spacing thick, and a Huppert
+/// current at 14 particles across spread 66 % too fast in r⁸ (12 % with the mirror).
+fn no_slip_mirror(depth: f32) -> f32 {
+    1.0 + depth / 0.5
 }
