@@ -1072,7 +1072,8 @@ impl Simulation {
                 }
                 if rigid_motion {
                     Self::timed(times, Stage::Rigid, || {
-                        let contact = ColliderContact { friction: collider_friction, pressure, density, gain: if dfsph { dfsph_scratch.collider_gain() } else { &[] }, dt: step };
+                        let gain = if dfsph { dfsph_scratch.collider_gain() } else { &[] };
+                        let contact = ColliderContact { friction: collider_friction, pressure, density, gain, dt: step };
                         rigid.hold_on_colliders(fluid, walls, contact, &mut particles.velocity);
                     });
                 }
