@@ -236,13 +236,7 @@ impl RigidClusters {
     ///
     /// Reads `position`, `mass`, `start`; writes `velocity` of the members.
     pub fn restart(&self, position: &[Vec3], mass: &[f32], start: &[Vec3], velocity: &mut [Vec3]) {
-        let rigid = &self.rigid;
-        velocity.par_iter_mut().zip(start.par_iter()).enumerate().for_each(|(i, (v, v0))| {
-            if rigid[i] {
-                *v = *v0;
-            }
-        });
-        self.project(position, mass, velocity);
+        self.update_members(position, mass, velocity, |i, v| *v = start[i]);
     }
 
     /// vᵢ += dt aᵢ on the members, then their rigid motion ([`Self::project`]): with
@@ -251,12 +245,13 @@ impl RigidClusters {
     ///
     /// Reads `acceleration`, `position`, `mass`; writes `velocity` of the members.
     pub fn kick(&self, dt: f32, acceleration: &[Vec3], position: &[Vec3], mass: &[f32], velocity: &mut [Vec3]) {
+        self.update_members(position, mass, velocity, |i, v| *v += dt * acceleration[i]);
+    }
+
+    /// `update` on the velocity of every member, then their rigid motion ([`Self::project`]).
+    fn update_members(&self, position: &[Vec3], mass: &[f32], velocity: &mut [Vec3], update: impl Fn(usize, &mut Vec3) + Sync) {
         let rigid = &self.rigid;
-        velocity.par_iter_mut().zip(acceleration.par_iter()).enumerate().for_each(|(i, (v, a))| {
-            if rigid[i] {
-                *v += dt * *a;
-            }
-        });
+        velocity.par_iter_mut().enumerate().filter(|(i, _)| rigid[*i]).for_each(|(i, v)| update(i, v));
         self.project(position, mass, velocity);
     }
 
