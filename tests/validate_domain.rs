@@ -170,3 +170,86 @@ fn v2_gnf_couette_plate_stress() {
         assert!(r.error.e2 < 0.1, "{}: E2 {}", r.series, r.error.e2);
     }
 }
+
+/// V2's fast row at its finest spacing: the GNF material (τ0 = 100 Pa, K = 0.5 Pa·s, J = 1e6)
+/// between held walls 1 mm apart at 20 particles across, the top plate at 1 m/s (γ̇ = 1e3 1/s),
+/// started on the steady profile v_x = γ̇ y, DFSPH with implicit viscosity, 8 ms in frames of
+/// five steps (ν dt/Δx² ≈ 5). The profile must keep within 5 % of V0 and the cross-flow under
+/// 5 % of V0 at every frame. Measured 1.5 % and 0.15 %. With the last step's pressure pushed
+/// before the viscous solve and withdrawn after it, the solve's damped short waves came back
+/// reversed each step and the flow lost its profile from about 3.5 ms on (18.7 V0 by 8 ms).
+#[test]
+fn a_fast_gnf_couette_flow_at_twenty_across_keeps_its_profile() {
+    let (spacing, gap, rate) = (5e-5f64, 1e-3f64, 1e3f64);
+    let (wall, width) = (3.0 * spacing, 6.0 * spacing);
+    let text = format!(
+        r#"
+[scene]
+particle_spacing = {spacing}
+gravity = [0.0, 0.0, 0.0]
+fps = 10000
+frames = 80
+[solver]
+rigid = "off"
+pressure = "dfsph"
+viscosity = "implicit"
+viscosity_tolerance = 1e-6
+[domain]
+min = [0.0, {lo}, 0.0]
+max = [{width}, {hi}, {width}]
+periodic = ["X", "Z"]
+[[material]]
+name = "m"
+density = 900.0
+yield_stress = 100.0
+consistency = 0.5
+power_index = 1.0
+jump_solid = 1e6
+jump_liquid = 1e6
+[[object]]
+name = "channel"
+material = "m"
+primitive = {{ box = {{ min = [0.0, {lo}, 0.0], max = [{width}, {hi}, {width}] }} }}
+"#,
+        lo = -wall,
+        hi = gap + wall
+    );
+    let mut sim = common::simulation(&text);
+    let plate = (rate * gap) as f32;
+    let p = sim.particles();
+    // Wall speed by id: the bottom layers at rest, the top ones at the plate's speed.
+    let wall_speed: Vec<Option<f32>> = p.position.iter().map(|x| if x.y < 0.0 { Some(0.0) } else if f64::from(x.y) > gap { Some(plate) } else { None }).collect();
+    let start = p.position.clone();
+    sim.hold(p.id.iter().map(|&id| wall_speed[id as usize].is_some()).collect()).unwrap();
+    let mut hold = |sim: &mut viscomelt::Simulation| {
+        let t = sim.clock().time as f32;
+        let p = sim.particles_mut();
+        for i in 0..p.len() {
+            let id = p.id[i] as usize;
+            if let Some(u) = wall_speed[id] {
+                p.velocity[i] = glam::Vec3::new(u, 0.0, 0.0);
+                p.position[i] = glam::Vec3::new((start[id].x + u * t).rem_euclid(width as f32), start[id].y, start[id].z);
+            }
+        }
+        Ok(())
+    };
+    hold(&mut sim).unwrap();
+    let p = sim.particles_mut();
+    for i in 0..p.len() {
+        if wall_speed[p.id[i] as usize].is_none() {
+            p.velocity[i] = glam::Vec3::new(rate as f32 * p.position[i].y, 0.0, 0.0);
+        }
+    }
+    let (mut worst_profile, mut worst_cross) = (0.0f32, 0.0f32);
+    while !sim.finished() {
+        sim.advance_frame_with(&mut hold).unwrap();
+        let p = sim.particles();
+        for i in (0..p.len()).filter(|&i| wall_speed[p.id[i] as usize].is_none()) {
+            let v = p.velocity[i];
+            worst_profile = worst_profile.max((v.x - rate as f32 * p.position[i].y).abs() / plate);
+            worst_cross = worst_cross.max(v.y.abs().max(v.z.abs()) / plate);
+        }
+    }
+    eprintln!("fast GNF Couette at 20 across: profile deviation {worst_profile:.4} V0, cross-flow {worst_cross:.4} V0");
+    assert!(worst_profile < 0.05 && worst_cross < 0.05, "profile {worst_profile} V0, cross-flow {worst_cross} V0");
+}

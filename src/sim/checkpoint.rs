@@ -15,8 +15,7 @@
 //! | `rest_density`, `source_power_density`, `held` | per-particle arrays reordered with the particles (`source_power_density` was sampled at the start positions and cannot be recomputed from the current ones) |
 //! | `viscosity` | in a Newtonian scene it is set once at setup from the initial temperatures and then only reordered, never recomputed; a non-Newtonian step recomputes it first (saved either way) |
 //! | `viscous_acceleration` | the implicit viscosity solve's warm start: the previous step's viscous velocity change |
-//! | `pressure` | with DFSPH and implicit viscosity, the next step's viscous solve carries it ([`super::dfsph::carry_pressure`]) |
-//! | `viscous_velocity` | in a non-Newtonian scene with DFSPH and implicit viscosity, the next step's strain rate is that of the last viscous solve's velocity |
+//! | `pressure` | the last step's, which [`super::Simulation::pressure`] reports until the next step |
 //! | `time`, `frame`, `steps` | the clock; `steps` also decides when the next Morton reordering happens |
 //! | `last_dt` | the divergence solve of the next step runs with the previous step's dt |
 //! | `initial_thermal_energy`, `heat_in` | the energy balance reported in every later frame's statistics |
@@ -57,7 +56,7 @@ use crate::scene::Scene;
 use super::Simulation;
 
 /// Bumped whenever the layout or the meaning of a field changes.
-pub const FORMAT_VERSION: u32 = 2;
+pub const FORMAT_VERSION: u32 = 3;
 
 const MAGIC: [u8; 8] = *b"VMCKPT\r\n";
 

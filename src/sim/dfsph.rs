@@ -82,9 +82,6 @@ pub struct DfsphScratch {
     kappa: Vec<f32>,
     /// Σ κᵢ of the constant-density solve: pᵢ = ρᵢ² Σ κᵢ.
     kappa_sum: Vec<f32>,
-    /// κᵢ = pᵢ/ρᵢ² of the pressure the last step's solve left, carried into this step
-    /// ([`carry_pressure`]); 0 on rows whose pressure is not carried.
-    carried_kappa: Vec<f32>,
     /// Gain on each particle's push against the colliders ([`RigidClusters::pressure_gain`]).
     gain: Vec<f32>,
 }
@@ -96,8 +93,8 @@ impl DfsphScratch {
         &self.gain
     }
 
-    /// Bytes per particle: α, κ, Σκ, the carried κ and the gain ([`super::memory`]).
-    pub const BYTES_PER_PARTICLE: usize = 5 * size_of::<f32>();
+    /// Bytes per particle: α, κ, Σκ and the gain ([`super::memory`]).
+    pub const BYTES_PER_PARTICLE: usize = 4 * size_of::<f32>();
     /// Bytes per fluid pair: the pair gradient.
     pub const BYTES_PER_PAIR: usize = size_of::<Vec3>();
     /// Bytes per fluid–boundary pair: the wall gradient.
@@ -147,54 +144,6 @@ pub fn prepare(fluid: FluidView<'_>, boundary: BoundaryView<'_>, scratch: &mut D
     });
     scratch.kappa.resize(n, 0.0);
     scratch.kappa_sum.resize(n, 0.0);
-}
-
-/// The last step's pressure as the implicit viscosity solve's load. Split as Bender & Koschier
-/// split it (viscosity, then the constant-density solve), the pressure push comes after the
-/// viscous solve and no viscous stress of the step meets it: under a yield stress a heap whose
-/// load the yield stress should carry drifts by its pressure push (≈ g dt) every step and creeps
-/// forever (issue 11), where WCSPH, whose pressure force comes before the viscous solve, stops.
-/// The viscous solve therefore sees the velocity the pressure would give: the last step's
-/// pressure is pushed onto the predictor, the viscous change is solved about that velocity, and
-/// the push is withdrawn before the constant-density solve finds this step's pressure as it
-/// always does. This is the lagged pressure gradient of incremental pressure-correction schemes
-/// (Van Kan, SIAM J. Sci. Stat. Comput. 1986; Guermond, Minev & Shen, CMAME 2006, §3.2) used
-/// for the viscous block only; the density solve stays cold-started, so its error stays
-/// bounded by its own tolerance, not carried from step to step. At rest this step's pressure
-/// equals the last, and the velocity the step leaves is the viscous solve's: a plug stays a plug.
-/// Its companion: the next step's GNF strain rate is that of the viscous solve's velocity, before
-/// the density solve's change, whose noise (about `density_tolerance`/dt) would otherwise hold
-/// γ̇ above the plateau's and η under it (the issue 11 slump at 18 across: median η 250 Pa·s
-/// and still creeping 0.11 spacing in the last second, against 5,800 Pa·s and 0.03 with it).
-///
-/// Every row carries its κ, as the density solve will push: near a particle wall the viscous
-/// solve then meets the wall's contact pressure too. (Carrying none at the fixed rows and
-/// their fluid neighbours left a Bingham layer on an incline unbalanced against the normal
-/// load there: it flowed at twice its plug speed, and below its yield stress too. DFSPH now
-/// agrees with WCSPH on the incline and on V4.)
-///
-/// Reads `density` (start of step) and `pressure` (the last solve's, Pa; empty or another
-/// length: none carried); writes the carried κ = p/ρ² in `scratch`.
-pub fn carry_pressure(density: &[f32], pressure: &[f32], scratch: &mut DfsphScratch) {
-    let carried = &mut scratch.carried_kappa;
-    carried.clear();
-    carried.resize(density.len(), 0.0);
-    if pressure.len() != density.len() {
-        return;
-    }
-    carried.par_iter_mut().enumerate().for_each(|(i, kappa)| *kappa = if density[i] <= 0.0 { 0.0 } else { pressure[i] / (density[i] * density[i]) });
-}
-
-/// Adds (`sign` +1) or withdraws (−1) the carried pressure's push over `dt` ([`carry_pressure`]),
-/// the pair form of the solves, so the withdrawal undoes the push exactly. Rows the viscous
-/// solve takes as given (`fixed`: rigid and held particles) are not pushed: their velocities
-/// are the solve's boundary values.
-///
-/// Reads `fluid`, `boundary`, `fixed`, the prepared and carried `scratch`; writes `velocity`.
-pub fn push_carried_pressure(fluid: FluidView<'_>, boundary: BoundaryView<'_>, fixed: &[bool], dt: f32, sign: f32, velocity: &mut [Vec3], scratch: &DfsphScratch) {
-    let DfsphScratch { fluid_gradient, wall_gradient, carried_kappa, .. } = scratch;
-    let pairs = Pairs { fluid, boundary, fluid_gradient, wall_gradient };
-    correct(pairs, carried_kappa, &[], fixed, sign * dt, velocity);
 }
 
 /// The divergence solve (Bender & Koschier 2017, Algorithm 2): corrects `velocity` until the
@@ -269,7 +218,8 @@ struct Pairs<'a> {
 }
 
 /// The constant-density solve (Bender & Koschier 2017, Algorithm 3): corrects `velocity` (the
-/// velocity after every other force) until the mean predicted compression
+/// velocity after the explicit forces, and with implicit viscosity before that solve:
+/// [`super::Simulation`]'s stage 9 says why) until the mean predicted compression
 /// max(ρᵢ + dt Dρᵢ/Dt − ρ0ᵢ, 0)/ρ0ᵢ is at most the tolerance, with at least two iterations; the
 /// pressure it applied, pᵢ = ρᵢ² Σ κᵢ, goes to `pressure`.
 ///

@@ -227,12 +227,13 @@ impl RigidClusters {
     }
 
     /// The members' velocities back to the rigid motion of their start-of-step velocities
-    /// `start`: the implicit viscosity solve meets each body as the last step left it (its
-    /// contacts held it there), not kicked by a load that this step's pressure and contacts will
-    /// carry. Kicked, a body resting on the ground would meet the melt it carries falling at
-    /// g dt, and the solve's reaction would hand it the weight of that melt, which the melt's
-    /// own pressure holds up ([`super::dfsph::carry_pressure`]); the melt in turn would be dragged
-    /// down the body every step. [`Self::kick`] adds the kick back after the solve.
+    /// `start` (WCSPH with implicit viscosity): the viscous solve meets each body as the last
+    /// step left it (its contacts held it there), not kicked by a load that this step's contacts
+    /// will carry. Kicked, a body resting on the ground would meet the melt it carries, which
+    /// its own pressure holds up, falling at g dt: the solve's reaction would hand it that
+    /// melt's weight, and the melt would be dragged down the body every step. [`Self::kick`]
+    /// adds the kick back after the solve. (With DFSPH the density solve before the viscous
+    /// solve balances body and melt alike.)
     ///
     /// Reads `position`, `mass`, `start`; writes `velocity` of the members.
     pub fn restart(&self, position: &[Vec3], mass: &[f32], start: &[Vec3], velocity: &mut [Vec3]) {

@@ -40,10 +40,6 @@ pub struct Scratch {
     /// Velocity change per second from the implicit viscosity solve of the last step (its
     /// warm start).
     pub viscous_acceleration: Vec<Vec3>,
-    /// The velocity the last step's implicit viscosity solve left, before the DFSPH density
-    /// solve's change (non-Newtonian scenes; empty when the last step had no such solve), m/s:
-    /// the GNF strain rate's.
-    pub viscous_velocity: Vec<Vec3>,
     /// Velocity after the explicit forces, the implicit solve's right-hand side.
     pub predicted_velocity: Vec<Vec3>,
     /// CG vectors.
@@ -86,10 +82,6 @@ impl Scratch {
         }
         if methods.dfsph {
             bytes += DfsphScratch::BYTES_PER_PARTICLE;
-        }
-        if methods.dfsph && methods.implicit_viscosity && methods.non_newtonian {
-            // viscous_velocity.
-            bytes += vector;
         }
         if methods.rigid {
             bytes += RigidClusters::BYTES_PER_PARTICLE;

@@ -124,6 +124,14 @@ struct Counters {
     density_solve_error: f32,
 }
 
+impl Counters {
+    /// Counts a constant-density solve: its iterations, and its final error if the worst yet.
+    fn count_density_solve(&mut self, report: dfsph::PressureReport) {
+        self.pressure_iterations += report.iterations;
+        self.density_solve_error = self.density_solve_error.max(report.error);
+    }
+}
+
 /// A collider as the solver sees it.
 #[derive(Debug, Clone, Copy)]
 struct ColliderState {
@@ -683,9 +691,6 @@ impl Simulation {
                 if !scratch.viscous_acceleration.is_empty() {
                     permute_vec3(&mut scratch.viscous_acceleration);
                 }
-                if !scratch.viscous_velocity.is_empty() {
-                    permute_vec3(&mut scratch.viscous_velocity);
-                }
             }
             neighbourhood.grid.build(&particles.position, support_radius);
             let periodicity = &settings.periodicity;
@@ -734,19 +739,12 @@ impl Simulation {
 
     /// Stages 4–5 (non-Newtonian scenes, and the `Strain` operator's rotation rates): the
     /// corrected strain rate and rotation rate, then the GNF viscosity η(γ̇, J(T)) of every
-    /// particle ([`viscosity`]). In a non-Newtonian scene, after a DFSPH step with implicit
-    /// viscosity, the rates are those of the velocity its viscous solve left
-    /// (`viscous_velocity`), a step behind the density solve's change, which at rest is that
-    /// solve's noise.
+    /// particle ([`viscosity`]).
     fn update_viscosity(&mut self) {
         let (fluid, walls) = views(&self.particles.position, &self.particles.mass, &self.rest_density, &self.neighbourhood, &self.boundary, &self.settings.kernel, &self.settings.periodicity);
         let (particles, scratch, settings, materials) = (&self.particles, &mut self.scratch, &self.settings, &self.materials);
         Self::timed(&mut self.run_times, Stage::StrainRate, || {
-            // Under DFSPH the last viscous solve's velocity: the density solve's change after it
-            // is solver noise of about density_tolerance/dt at rest, which would hold γ̇ above the
-            // GNF plateau and η below it (a heap under its yield stress creeps).
-            let velocity = if scratch.viscous_velocity.len() == particles.len() { &scratch.viscous_velocity } else { &particles.velocity };
-            viscosity::compute_strain_rate(fluid, walls, velocity, &scratch.density, &mut scratch.strain_rate, &mut scratch.rotation)
+            viscosity::compute_strain_rate(fluid, walls, &particles.velocity, &scratch.density, &mut scratch.strain_rate, &mut scratch.rotation)
         });
         if !settings.non_newtonian {
             return;
@@ -908,26 +906,53 @@ impl Simulation {
         implicit
     }
 
+    /// DFSPH's constant-density solve of one step ([`dfsph::solve_density`]), timed as the
+    /// pressure stage.
+    fn constant_density_pass(
+        fluid: FluidView<'_>,
+        walls: BoundaryView<'_>,
+        step: dfsph::DensityStep<'_>,
+        velocity: &mut [Vec3],
+        pressure: &mut Vec<f32>,
+        scratch: &mut dfsph::DfsphScratch,
+        times: &mut StageTimes,
+    ) -> dfsph::PressureReport {
+        Self::timed(times, Stage::Pressure, || dfsph::solve_density(fluid, walls, step, velocity, pressure, scratch))
+    }
+
     /// Stage 9: advances the state by `dt`, redoing the step at a quarter of the dt (up to
     /// [`MAX_RETRIES`] times) if it produced non-finite values or moved a particle more than
     /// half a support radius. Motion, in order:
     ///
     /// 1. v* = v + dt a (the explicit accelerations of stage 7);
     /// 2. rigid clusters take the rigid motion of their momentum (Carlson et al. 2004); with
-    ///    implicit viscosity that of their start-of-step momentum, their kick deferred
+    ///    WCSPH and implicit viscosity that of their start-of-step momentum, their kick deferred
     ///    ([`super::rigid::RigidClusters::restart`]);
-    /// 3. implicit viscosity: v′ = (I − dt A)⁻¹ (v* + dt s) on the fluid rows (Weiler et al. 2018);
-    ///    with DFSPH about v* plus the last step's pressure push, which is withdrawn after
-    ///    it ([`dfsph::carry_pressure`]: the viscous stress meets the pressure it must balance).
+    /// 3. DFSPH: the constant-density solve (Bender & Koschier 2017, Algorithm 3), which projects
+    ///    the rigid clusters after every iteration; with implicit viscosity here, on v*, before
+    ///    that solve (below), else on the velocity step 4 would have left, after it;
+    /// 4. implicit viscosity: v′ = (I − dt A)⁻¹ (v + dt s) on the fluid rows (Weiler et al. 2018).
     ///    The rigid rows are its moving walls; each body then takes the solve's reaction, the
-    ///    momentum its fluid neighbours took from it
-    ///    ([`implicit_viscosity::react_on_rigid_rows`]), and its kick
-    ///    ([`super::rigid::RigidClusters::kick`]);
-    /// 4. DFSPH: the constant-density solve on v′ (Bender & Koschier 2017, Algorithm 3), which
-    ///    projects the rigid clusters after every iteration;
+    ///    momentum its fluid neighbours took from it ([`implicit_viscosity::react_on_rigid_rows`]),
+    ///    and with WCSPH its kick ([`super::rigid::RigidClusters::kick`]);
     /// 5. rigid clusters pressed against a collider: non-penetration and Coulomb friction by
     ///    sequential impulses ([`super::rigid::RigidClusters::hold_on_colliders`]);
     /// 6. x += dt v, and the containment safety net.
+    ///
+    /// Why the pressure comes first with implicit viscosity: in Bender & Koschier's order
+    /// (viscosity, then pressure) no viscous stress of the step meets the pressure push, so under
+    /// a yield stress a heap whose load the yield stress should carry drifts by that push
+    /// (≈ g dt) every step and creeps forever (issue 11). Solved first, the pressure's push is in
+    /// the velocity the viscous solve relaxes, as WCSPH's pressure force is, and the yield stress
+    /// holds against it; this is the order of projection methods that put the pressure gradient
+    /// in the momentum step (Guermond, Minev & Shen, CMAME 2006, §3). The density the viscous
+    /// change disturbs is corrected by the next step's divergence and density solves, which
+    /// start from the measured density. Carrying the last step's pressure into the viscous solve
+    /// instead (pushed before it, withdrawn after, then solved again) is unstable: the solve
+    /// damps the push's short waves and the withdrawal hands them back reversed, and past
+    /// ν dt/Δx² ≈ 4 the loop grows (a GNF Couette flow at 20 particles across lost its profile);
+    /// a second density solve after the viscous one re-adds the push unmet and the heap creeps
+    /// (s' 0.558 against Pashias's 0.472 at 10 across, 0.465 without it).
     ///
     /// Then the temperatures: T += dt · time_scale · dT/dt, or with implicit heat the
     /// backward-Euler solve on the start-of-step positions ([`implicit_heat::solve`]).
@@ -970,7 +995,6 @@ impl Simulation {
             pressure,
             acceleration,
             viscous_acceleration,
-            viscous_velocity,
             predicted_velocity,
             viscosity_solver,
             dfsph: dfsph_scratch,
@@ -992,15 +1016,7 @@ impl Simulation {
         // The solves see the start-of-step positions.
         let (fluid, walls) = views(saved_position, &particles.mass, rest_density, neighbourhood, boundary, &settings.kernel, &settings.periodicity);
         let rigid_motion = motion && rigid.cluster_count() > 0;
-        let viscous_load = dfsph && implicit_viscosity;
-        if viscous_load {
-            dfsph::carry_pressure(density, pressure, dfsph_scratch);
-        }
-        // Only η reads it: a Newtonian scene's rotation rates stay those of the velocity solved.
-        let keep_viscous_velocity = viscous_load && settings.non_newtonian;
-        if !keep_viscous_velocity {
-            viscous_velocity.clear();
-        }
+        let pressure_first = dfsph && implicit_viscosity;
         let terms = ViscousTerms {
             operator: settings.viscous_operator,
             density,
@@ -1019,17 +1035,19 @@ impl Simulation {
                 integrate::kick(step, acceleration, &mut particles.velocity);
                 if rigid_motion {
                     Self::timed(times, Stage::Rigid, || {
-                        if implicit_viscosity {
+                        if implicit_viscosity && !pressure_first {
                             rigid.restart(saved_position, &particles.mass, saved_velocity, &mut particles.velocity);
                         } else {
                             rigid.project(saved_position, &particles.mass, &mut particles.velocity);
                         }
                     });
                 }
+                let density_step = dfsph::DensityStep { density, rigid, held, dt: step, control: settings.pressure_control };
+                if pressure_first {
+                    let report = Self::constant_density_pass(fluid, walls, density_step, &mut particles.velocity, pressure, dfsph_scratch, times);
+                    counters.count_density_solve(report);
+                }
                 if implicit_viscosity {
-                    if viscous_load {
-                        Self::timed(times, Stage::Pressure, || dfsph::push_carried_pressure(fluid, walls, fixed, step, 1.0, &mut particles.velocity, dfsph_scratch));
-                    }
                     let report = Self::timed(times, Stage::ViscositySolve, || {
                         predicted_velocity.clone_from(&particles.velocity);
                         viscous_acceleration.resize(particles.velocity.len(), Vec3::ZERO);
@@ -1052,23 +1070,13 @@ impl Simulation {
                         .par_iter_mut()
                         .enumerate()
                         .for_each(|(i, a)| *a = (particles.velocity[i] - predicted_velocity[i]) / step);
-                    if keep_viscous_velocity {
-                        viscous_velocity.clone_from(&particles.velocity);
-                    }
-                    if viscous_load {
-                        Self::timed(times, Stage::Pressure, || dfsph::push_carried_pressure(fluid, walls, fixed, step, -1.0, &mut particles.velocity, dfsph_scratch));
-                    }
-                    if rigid_motion {
+                    if rigid_motion && !pressure_first {
                         Self::timed(times, Stage::Rigid, || rigid.kick(step, acceleration, saved_position, &particles.mass, &mut particles.velocity));
                     }
                 }
-                if dfsph {
-                    let report = Self::timed(times, Stage::Pressure, || {
-                        let density_step = dfsph::DensityStep { density, rigid, held, dt: step, control: settings.pressure_control };
-                        dfsph::solve_density(fluid, walls, density_step, &mut particles.velocity, pressure, dfsph_scratch)
-                    });
-                    counters.pressure_iterations += report.iterations;
-                    counters.density_solve_error = counters.density_solve_error.max(report.error);
+                if dfsph && !pressure_first {
+                    let report = Self::constant_density_pass(fluid, walls, density_step, &mut particles.velocity, pressure, dfsph_scratch, times);
+                    counters.count_density_solve(report);
                 }
                 if rigid_motion {
                     Self::timed(times, Stage::Rigid, || {
@@ -1157,7 +1165,6 @@ impl Simulation {
         state.particles("viscosity", &mut scratch.viscosity)?;
         state.particles("viscous_acceleration", &mut scratch.viscous_acceleration)?;
         state.particles("pressure", &mut scratch.pressure)?;
-        state.particles("viscous_velocity", &mut scratch.viscous_velocity)?;
         state.value("time", &mut clock.time)?;
         state.value("frame", &mut clock.frame)?;
         state.value("steps", &mut clock.steps)?;
