@@ -176,8 +176,8 @@ friction = 1.0
 /// WCSPH; measured 0 with both: it is one rigid body, which the ground contact holds exactly; 2.6e-5
 /// and 1.3e-3 spacing before that contact). One above it slumps to within 5 % of H of Pashias et
 /// al.'s s' = 0.472 and then changes height by under 0.1 spacing over the last second, with both
-/// solvers (measured s' = 0.458 and 0.003 spacing with WCSPH, 0.460 and 0.011 with the default
-/// DFSPH, whose slump crept past 0.649 before the viscous solve saw the pressure).
+/// solvers (measured s' = 0.458 and 0.003 spacing with WCSPH, 0.467 and 0.007 with the default
+/// DFSPH, whose slump crept past 0.649 while its density solve came after the viscous solve).
 #[test]
 fn a_heap_under_its_yield_stress_stays_and_one_above_it_slumps_to_the_bingham_height() {
     use viscomelt::validate::{Case, Variant};

@@ -46,7 +46,7 @@ pub const MAX_COMPRESSION_REMOVED_PER_STEP: f32 = 0.05;
 
 /// The constant-density solve always takes at least this many iterations (Bender & Koschier
 /// 2017, Algorithm 3: l < 2).
-const MIN_DENSITY_ITERATIONS: u32 = 2;
+pub const MIN_DENSITY_ITERATIONS: u32 = 2;
 
 /// Stopping rules of the two solves.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -84,6 +84,9 @@ pub struct DfsphScratch {
     kappa_sum: Vec<f32>,
     /// Gain on each particle's push against the colliders ([`RigidClusters::pressure_gain`]).
     gain: Vec<f32>,
+    /// max(Dρᵢ/Dt, 0) of the velocity the constant-density solve left, kg/(m³·s): the rate
+    /// the divergence solve after the viscous solve allows ([`allow_rates`]).
+    allowed_rate: Vec<f32>,
 }
 
 impl DfsphScratch {
@@ -93,8 +96,8 @@ impl DfsphScratch {
         &self.gain
     }
 
-    /// Bytes per particle: α, κ, Σκ and the gain ([`super::memory`]).
-    pub const BYTES_PER_PARTICLE: usize = 4 * size_of::<f32>();
+    /// Bytes per particle: α, κ, Σκ, the gain and the allowed rate ([`super::memory`]).
+    pub const BYTES_PER_PARTICLE: usize = 5 * size_of::<f32>();
     /// Bytes per fluid pair: the pair gradient.
     pub const BYTES_PER_PAIR: usize = size_of::<Vec3>();
     /// Bytes per fluid–boundary pair: the wall gradient.
@@ -146,14 +149,29 @@ pub fn prepare(fluid: FluidView<'_>, boundary: BoundaryView<'_>, scratch: &mut D
     scratch.kappa_sum.resize(n, 0.0);
 }
 
+/// Records max(Dρᵢ/Dt, 0) of `velocity` (the constant-density solve's result) as the rate a
+/// later divergence solve with `allowances` lets stand: that solve then removes only the
+/// compression rate that the velocity changes in between added, neither the standing
+/// compression (the density solve's) nor an under-dense particle's return to its rest density.
+///
+/// Reads `fluid`, `boundary`, `velocity`, the prepared `scratch`; writes its allowed rates.
+pub fn allow_rates(fluid: FluidView<'_>, boundary: BoundaryView<'_>, velocity: &[Vec3], scratch: &mut DfsphScratch) {
+    let DfsphScratch { fluid_gradient, wall_gradient, allowed_rate, .. } = scratch;
+    let pairs = Pairs { fluid, boundary, fluid_gradient, wall_gradient };
+    allowed_rate.resize(fluid.len(), 0.0);
+    allowed_rate.par_iter_mut().enumerate().for_each(|(i, allowed)| *allowed = density_rate(pairs, velocity, i).max(0.0));
+}
+
 /// The divergence solve (Bender & Koschier 2017, Algorithm 2): corrects `velocity` until the
 /// mean of dt · max(Dρᵢ/Dt, 0)/ρ0ᵢ is at most the tolerance, only compression counting and
 /// only at particles with [`MIN_NEIGHBOURS_FOR_DIVERGENCE`] neighbours.
 ///
 /// Rows with `held[i]` (empty: none) keep their velocity: a wall of held particles is given.
+/// With `rigid`, the clusters take the rigid motion of their members' momentum after every
+/// iteration, as in [`solve_density`].
 ///
-/// Reads `fluid` (rest densities, neighbours), `boundary` (neighbours), `held`, the prepared
-/// `scratch`; writes `velocity`.
+/// Reads `fluid` (positions, masses, rest densities, neighbours), `boundary` (neighbours), `held`,
+/// `rigid`, the prepared `scratch`; writes `velocity`.
 pub fn solve_divergence(
     fluid: FluidView<'_>,
     boundary: BoundaryView<'_>,
@@ -161,23 +179,30 @@ pub fn solve_divergence(
     velocity: &mut [Vec3],
     scratch: &mut DfsphScratch,
 ) -> PressureReport {
-    let DivergenceStep { held, dt, control } = step;
+    let DivergenceStep { held, rigid, min_iterations, allowances, dt, control } = step;
+    let rigid_motion = rigid.is_some_and(|clusters| clusters.cluster_count() > 0);
     let mut report = PressureReport::default();
     loop {
-        let DfsphScratch { fluid_gradient, wall_gradient, factor, kappa, .. } = &mut *scratch;
+        let DfsphScratch { fluid_gradient, wall_gradient, factor, kappa, allowed_rate, .. } = &mut *scratch;
+        let allowed_rate: &[f32] = if allowances { allowed_rate } else { &[] };
         let pairs = Pairs { fluid, boundary, fluid_gradient, wall_gradient };
         let velocity_now = &*velocity;
         let error_sum = ordered_sum_mut(kappa, |i, k| {
             let crowded = fluid.neighbours.of(i).len() + boundary.neighbours.of(i).len() >= MIN_NEIGHBOURS_FOR_DIVERGENCE;
-            let rate = if crowded { density_rate(pairs, velocity_now, i).max(0.0) } else { 0.0 };
+            let allowed = if allowed_rate.is_empty() { 0.0 } else { allowed_rate[i] };
+            let rate = if crowded { (density_rate(pairs, velocity_now, i) - allowed).max(0.0) } else { 0.0 };
             *k = rate / dt * factor[i];
             f64::from(dt * rate / fluid.rest_density[i])
         });
         report.error = (error_sum / fluid.len().max(1) as f64) as f32;
-        if report.error <= control.divergence_tolerance || report.iterations >= control.max_iterations {
+        let converged = report.error <= control.divergence_tolerance && report.iterations >= min_iterations;
+        if converged || report.iterations >= control.max_iterations {
             return report;
         }
         correct(pairs, kappa, &[], held, dt, velocity);
+        if let Some(clusters) = rigid.filter(|_| rigid_motion) {
+            clusters.project(fluid.position, fluid.mass, velocity);
+        }
         report.iterations += 1;
     }
 }
@@ -187,6 +212,14 @@ pub fn solve_divergence(
 pub struct DivergenceStep<'a> {
     /// Rows whose velocity is given (held particles; empty: none).
     pub held: &'a [bool],
+    /// Rigid clusters to project after every iteration (`None`: their members are corrected as
+    /// fluid, and projected later in the step).
+    pub rigid: Option<&'a RigidClusters>,
+    /// Iterations to run even when the mean is already within the tolerance: the mean hides a
+    /// local compression that the last velocity change made.
+    pub min_iterations: u32,
+    /// Only the compression rate above [`allow_rates`]'s counts (else all of it).
+    pub allowances: bool,
     /// The step, s.
     pub dt: f32,
     /// Stopping rules.

@@ -731,7 +731,7 @@ impl Simulation {
         let (dt, control) = (self.last_dt as f32, self.settings.pressure_control);
         Self::timed(&mut self.run_times, Stage::Pressure, || {
             dfsph::prepare(fluid, walls, &mut scratch.dfsph);
-            let step = dfsph::DivergenceStep { held, dt, control };
+            let step = dfsph::DivergenceStep { held, rigid: None, min_iterations: 0, allowances: false, dt, control };
             let report = dfsph::solve_divergence(fluid, walls, step, velocity, &mut scratch.dfsph);
             counters.divergence_iterations += report.iterations;
         });
@@ -937,7 +937,10 @@ impl Simulation {
     ///    and with WCSPH its kick ([`super::rigid::RigidClusters::kick`]);
     /// 5. rigid clusters pressed against a collider: non-penetration and Coulomb friction by
     ///    sequential impulses ([`super::rigid::RigidClusters::hold_on_colliders`]);
-    /// 6. x += dt v, and the containment safety net.
+    /// 6. DFSPH with implicit viscosity: a divergence solve ([`dfsph::solve_divergence`], at least
+    ///    two iterations, projecting the rigid clusters after each) on the compression rate that
+    ///    steps 4 and 5 added to the one step 3 left ([`dfsph::allow_rates`]);
+    /// 7. x += dt v, and the containment safety net.
     ///
     /// Why the pressure comes first with implicit viscosity: in Bender & Koschier's order
     /// (viscosity, then pressure) no viscous stress of the step meets the pressure push, so under
@@ -945,14 +948,21 @@ impl Simulation {
     /// (≈ g dt) every step and creeps forever (issue 11). Solved first, the pressure's push is in
     /// the velocity the viscous solve relaxes, as WCSPH's pressure force is, and the yield stress
     /// holds against it; this is the order of projection methods that put the pressure gradient
-    /// in the momentum step (Guermond, Minev & Shen, CMAME 2006, §3). The density the viscous
-    /// change disturbs is corrected by the next step's divergence and density solves, which
-    /// start from the measured density. Carrying the last step's pressure into the viscous solve
+    /// in the momentum step (Guermond, Minev & Shen, CMAME 2006, §3). The compression rate that
+    /// the viscous change and the collider contacts then add is removed by step 6, which acts on
+    /// the added rate only: a standing compression is the next step's density solve's, so a plug
+    /// at rest feels no push there, and a particle the density solve let return to its rest
+    /// density keeps that rate. (Without step 6, melt resting on a frozen body that the ground
+    /// stops in step 5 was pressed into it: the bunny at 1 cm with its top at 80 °C, 12 frames,
+    /// compressed its worst particle by up to 14.5 %, 10.4 % with step 6. Counting the whole rate
+    /// there instead pushed under-dense particles apart: V10's column read its pressure gradient
+    /// 119 % steep.) Carrying the last step's pressure into the viscous solve
     /// instead (pushed before it, withdrawn after, then solved again) is unstable: the solve
     /// damps the push's short waves and the withdrawal hands them back reversed, and past
     /// ν dt/Δx² ≈ 4 the loop grows (a GNF Couette flow at 20 particles across lost its profile);
-    /// a second density solve after the viscous one re-adds the push unmet and the heap creeps
-    /// (s' 0.558 against Pashias's 0.472 at 10 across, 0.465 without it).
+    /// a second density solve after the viscous one re-adds the push on the standing compression,
+    /// which no viscous stress then meets, and the heap creeps (s' 0.558 against Pashias's 0.472
+    /// at 10 across; 0.467 with step 6 instead).
     ///
     /// Then the temperatures: T += dt · time_scale · dT/dt, or with implicit heat the
     /// backward-Euler solve on the start-of-step positions ([`implicit_heat::solve`]).
@@ -1046,6 +1056,7 @@ impl Simulation {
                 if pressure_first {
                     let report = Self::constant_density_pass(fluid, walls, density_step, &mut particles.velocity, pressure, dfsph_scratch, times);
                     counters.count_density_solve(report);
+                    Self::timed(times, Stage::Pressure, || dfsph::allow_rates(fluid, walls, &particles.velocity, dfsph_scratch));
                 }
                 if implicit_viscosity {
                     let report = Self::timed(times, Stage::ViscositySolve, || {
@@ -1084,6 +1095,14 @@ impl Simulation {
                         let contact = ColliderContact { friction: collider_friction, pressure, density, gain, dt: step };
                         rigid.hold_on_colliders(fluid, walls, contact, &mut particles.velocity);
                     });
+                }
+                if pressure_first {
+                    let report = Self::timed(times, Stage::Pressure, || {
+                        let min_iterations = dfsph::MIN_DENSITY_ITERATIONS;
+                        let divergence_step = dfsph::DivergenceStep { held, rigid: Some(rigid), min_iterations, allowances: true, dt: step, control: settings.pressure_control };
+                        dfsph::solve_divergence(fluid, walls, divergence_step, &mut particles.velocity, dfsph_scratch)
+                    });
+                    counters.divergence_iterations += report.iterations;
                 }
                 integrate::drift(step, &particles.velocity, &rigid.rigid, &mut particles.position);
                 rigid.drift(step, &particles.mass, &mut particles.position, &mut particles.velocity);

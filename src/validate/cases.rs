@@ -75,6 +75,9 @@ pub enum Case {
     /// A Bingham layer on an incline, periodic along the slope: flowing with the free-surface
     /// Bingham profile where G h > τ0, still where G h < τ0.
     Incline,
+    /// Huppert's (1982) axisymmetric viscous gravity current: a Newtonian cylinder R0 = H = 6.8 cm
+    /// of ν = 0.1 m²/s released on a no-slip ground spreads with r_N⁸ growing at 0.13591 g V³/ν.
+    HuppertCurrent,
     /// Two densities in contact: a wax block (900 kg/m³, 80 °C) beside an aluminium block
     /// (2700 kg/m³, 20 °C), both frozen (J = 1e8), no gravity, no colliders, 2 s.
     TwoDensityContact,
@@ -98,7 +101,7 @@ pub enum Case {
 
 impl Case {
     /// Every case, in report order.
-    pub const ALL: [Case; 25] = [
+    pub const ALL: [Case; 26] = [
         Case::H1Slab,
         Case::H2Cube,
         Case::H2Sphere,
@@ -116,6 +119,7 @@ impl Case {
         Case::HeapAtRest,
         Case::HeapSlump,
         Case::Incline,
+        Case::HuppertCurrent,
         Case::TwoDensityContact,
         Case::TwoLayerRest,
         Case::Momentum,
@@ -146,6 +150,7 @@ impl Case {
             Case::HeapAtRest => "heap-at-rest",
             Case::HeapSlump => "heap-slump",
             Case::Incline => "incline",
+            Case::HuppertCurrent => "huppert-current",
             Case::TwoDensityContact => "two-density-contact",
             Case::TwoLayerRest => "two-layer-rest",
             Case::Momentum => "momentum",
@@ -177,6 +182,7 @@ impl Case {
             Case::HeapAtRest => "yield-stress cylinder under its yield stress (τ0 = 600 Pa > ρ g H = 490 Pa, J = 1e6): the largest particle displacement from t = 0.5 s to 2 s, / spacing",
             Case::HeapSlump => "yield-stress slump (H = D = 5 cm, τ0 = 50 Pa, K = 1 Pa·s, J = 1e4, ground friction 0.5): |s' − s'_Pashias| at t = 2 s, s' = (H − h)/H with h the 98th percentile height within r < H/4; series \"rest\": the height change over the last second, / spacing",
             Case::Incline => "Bingham layer h = 5 mm (τ0 = 5 Pa, μp = 1 Pa·s) on a plane tilted along x, periodic in x, z: G = ρ g sin θ = 2 τ0/h, u = v_x at t = 0.6 s against the free-surface Bingham profile (plug τ0/G deep), / plug speed, series per J; series \"still\": G h = 0.8 τ0, the largest displacement after 0.2 s, / spacing",
+            Case::HuppertCurrent => "Newtonian cylinder R0 = H = 6.8 cm, ν = 0.1 m²/s, on a no-slip ground (friction 1), 6 s: |slope / 0.13591 g V³/ν − 1| of r_N⁸ against t over 2–6 s (Huppert 1982), r_N the median over 32 sectors of the outermost particle's radius plus half a spacing, V the particles' volume",
             Case::TwoDensityContact => "wax (900 kg/m³, 80 °C) and aluminium (2700 kg/m³, 20 °C) blocks 2 × 0.6 × 0.6 cm touching along a face, J = 1e8, no gravity, 2 s: the largest change of the gap between their faces, / spacing (metrics: the aluminium face layer against the contact temperature, the wax face layer against semi-infinite conduction from it)",
             Case::TwoLayerRest => "4 cm of a 3000 kg/m³ Newtonian liquid under 4 cm of a 1000 kg/m³ one in an open box, after 0.8 s: the worse of the two layers' |dp/dz / (−ρ g) − 1| over their interiors (2.5 spacings from floor, interface and surface)",
             Case::Momentum => "|Σ m v − Σ m v0| / Σ m |v0| after 0.01 s of random velocities (0.1 m/s)",
@@ -201,7 +207,7 @@ impl Case {
     pub fn family(self) -> Family {
         match self {
             Case::H1Slab | Case::H2Cube | Case::H2Sphere | Case::H3Pulse | Case::H4Equal | Case::H4Unequal => Family::HeatConduction,
-            Case::V1Poiseuille | Case::V2Couette | Case::DiffusionRate => Family::NewtonianFlow,
+            Case::V1Poiseuille | Case::V2Couette | Case::DiffusionRate | Case::HuppertCurrent => Family::NewtonianFlow,
             Case::V2GnfCouette | Case::V4Bingham | Case::Incline => Family::NonNewtonianFlow,
             Case::V10Rest | Case::HeapAtRest | Case::HeapSlump | Case::TwoDensityContact | Case::TwoLayerRest => Family::RestAndContact,
             Case::Momentum | Case::ContactMomentum | Case::AngularMomentum | Case::RigidRotation | Case::Galilean => Family::Conservation,
@@ -234,6 +240,8 @@ impl Case {
             // 10, 15 and 20 particles across the 5 mm layer.
             Case::Incline => [10.0, 15.0, 20.0].iter().map(|n| INCLINE_DEPTH / n).collect(),
             Case::TwoLayerRest => vec![0.004, 0.003333, 0.002857],
+            // 14, 19 and 24 particles across R0.
+            Case::HuppertCurrent => [14.0, 19.0, 24.0].iter().map(|n| HUPPERT_RADIUS / n).collect(),
             Case::DiffusionRate => vec![1e-4 / 16.0, 1e-4 / 24.0, 1e-4 / 32.0],
             Case::Momentum | Case::AngularMomentum | Case::RigidRotation => vec![0.006, 0.005, 0.004],
             // 6, 8 and 10 particles along the 6 mm cubes.
@@ -264,6 +272,9 @@ impl Case {
             Case::HeapAtRest | Case::HeapSlump | Case::ContactMomentum => vec![Variant::DFSPH_IMPLICIT, Variant::WCSPH_IMPLICIT],
             // WCSPH's incline (the same numbers at 10 across, 8 times the wall time) is in the tests.
             Case::Incline => vec![Variant::DFSPH_IMPLICIT],
+            // WCSPH's current took 1,162 s at 14 across (33,634 steps against DFSPH's 1,725), and
+            // about 15 times that at 24: measured by hand (issue 11's note), not in the suite.
+            Case::HuppertCurrent => vec![Variant::DFSPH_IMPLICIT],
             Case::TwoDensityContact => vec![Variant::DFSPH_IMPLICIT, Variant::WCSPH_IMPLICIT],
         }
     }
@@ -279,7 +290,7 @@ impl Case {
             Case::H5MaxPrinciple => (1e-12, "round-off: the explicit step keeps dt Σ w ≤ 1"),
             Case::V1Poiseuille => (0.15, "held walls at rest act from the first wall layer, half a spacing outside the plate (first order), compared from t = 0.0225 s when u is 18 % of u_max"),
             Case::V2Couette => (0.15, "as V1: held walls, first order"),
-            Case::V2GnfCouette => (0.1, "held walls act from about half a spacing outside the plates, so the shear on the plate reads low by up to dx/L (measured 8.6 % and 6.9 % at 10 and 15 particles across, J = 10: first order)., 6.3 % at 20 across at every J (that spacing lost its profile under DFSPH while the viscous solve met the last step's pressure, withdrawn after it)"),
+            Case::V2GnfCouette => (0.1, "held walls act from about half a spacing outside the plates, so the shear on the plate reads low by up to dx/L (measured 8.6 % and 6.9 % at 10 and 15 particles across, J = 10: first order)., 6.4 % at 20 across at every J (that spacing lost its profile under DFSPH while the viscous solve met the last step's pressure, withdrawn after it)"),
             Case::V4Bingham => (0.35, "first order: the held walls act from half a spacing outside the plates, and the strain rate is smoothed over a support radius at the plug edge, so at 10 particles across (2.5 spacings in each yielded layer) the plug runs slow: measured E2 0.29–0.30 at J ≥ 100 with DFSPH and WCSPH alike (centre line 0.71–0.73 of the plug speed), 0.15 and 0.10 at 15 and 20 across; the regularised GNF profile also differs from Bingham by O(1/J) near the plug edge"),
             Case::DiffusionRate => (0.03, "second order in k·dx: at 16 spacings per wavelength a consistent three-point difference gives 4 sin²(k dx/2)/(k dx)² = 0.987 (heat measured 0.987), and the strain operator's rotation term, from the corrected gradient, lags its Laplacian part (measured 1.025, 1.012, 1.006 at 16, 24, 32 spacings)"),
             Case::V2Rheometer => (1e-3, "the corrected gradient is exact for a linear field; f32 positions and velocities"),
@@ -287,6 +298,7 @@ impl Case {
             Case::HeapAtRest => (0.1, "the GNF plateau creeps at γ̇ = τ/η0 = 1e-6·ρ g H/Pa·s: a few µm over the interval, 1e-3 of a spacing; the bound is the issue's at-rest criterion"),
             Case::HeapSlump => (0.05, "5 % of H: the slump of the regularised model with the discrete free surface and the ground friction against the ideal Bingham slump of Pashias et al. 1996 (s' = 0.472 at τ' = τ0/(ρ g H) = 0.102); the \"rest\" series' bound is 0.1 spacing"),
             Case::Incline => (0.2, "as V4, first order: the held plane acts from half a spacing below the bed and the strain rate is smoothed at the plug edge (measured E2 0.13 at 10 particles across with DFSPH and with WCSPH, 0.06–0.08 finer); the still series' bound is 0.1 spacing"),
+            Case::HuppertCurrent => (0.1, "issue 11's bound, which it sets at 24 particles across. Open: the rate depends on how the pressure and the stiff viscous solve (ν dt/Δx² ≈ 15 here) are split, as no other case does: at 14 across DFSPH read 1.174 of Huppert's slope, 0.83 without the divergence solve after the viscous solve and 0.755 with one counting the whole compression rate; WCSPH 1.34"),
             Case::TwoDensityContact => (0.1, "the issue's contact criterion: the number-density form (Solenthaler & Pajarola 2008) sees no interface pressure where the mass-weighted sum pushed the blocks apart (before it, at 1 mm, the gap grew by 7.5 mm in 1 s with DFSPH)"),
             Case::TwoLayerRest => (0.5, "V10's discretisation error (its rows measure 0.20–0.32 at 4 mm) in each layer; the lower layer, under the upper one's load, reads steeper still at 4 mm (the worse layer measured 0.28–0.43 over the four series there, over V10's 0.35 in one of them; 0.22–0.30 at 3.3 mm and 0.11–0.22 at 2.9 mm): not understood, open. What the case checks first is the interface: each layer's own ρ g to that accuracy, no particle more than half a spacing across the interface, and rest"),
             Case::Momentum => (1e-5, "f32 round-off, as tests/conservation.rs"),
@@ -330,6 +342,7 @@ impl Case {
             Case::HeapAtRest => heap_at_rest(self, variant, level, spacing).map(|r| vec![r]),
             Case::HeapSlump => heap_slump(self, variant, level, spacing),
             Case::Incline => incline(self, variant, level, spacing),
+            Case::HuppertCurrent => huppert_current(self, variant, level, spacing).map(|r| vec![r]),
             Case::TwoDensityContact => two_density_contact(self, variant, level, spacing).map(|r| vec![r]),
             Case::TwoLayerRest => two_layer_rest(self, variant, level, spacing).map(|r| vec![r]),
             Case::Momentum => momentum(self, variant, level, spacing).map(|r| vec![r]),
@@ -375,7 +388,7 @@ impl Family {
     pub fn title(self) -> &'static str {
         match self {
             Family::HeatConduction => "Heat conduction (H1–H4)",
-            Family::NewtonianFlow => "Newtonian flow (V1, V2 Couette) and diffusion rate",
+            Family::NewtonianFlow => "Newtonian flow (V1, V2 Couette, Huppert) and diffusion rate",
             Family::NonNewtonianFlow => "Non-Newtonian flow (V2 GNF Couette, V4 Bingham, incline)",
             Family::RestAndContact => "At rest, yield stress and contact (V10, heaps, two materials)",
             Family::Conservation => "Momentum (alone and through contact), energy and Galilean invariance (round-off)",
@@ -1000,6 +1013,77 @@ fn heap_slump(case: Case, variant: Variant, level: usize, spacing: f64) -> Resul
     let slump_result = run.result(label.clone(), level, spacing, ErrorNorms::scalar((slump - reference).abs()), case.bound_for(variant), metrics.clone());
     let rest_result = run.result(format!("{label}, rest"), level, spacing, ErrorNorms::scalar(change), HEAP_REST_BOUND, metrics);
     Ok(vec![slump_result, rest_result])
+}
+
+/// The radius and height of Huppert's released cylinder, m.
+const HUPPERT_RADIUS: f64 = 0.068;
+/// Its kinematic viscosity, m²/s (η = 100 Pa·s at 1000 kg/m³).
+const HUPPERT_VISCOSITY: f64 = 0.1;
+/// Sectors around the axis over which the front is found.
+const HUPPERT_SECTORS: usize = 32;
+
+/// The front r_N of an axisymmetric current: in each of [`HUPPERT_SECTORS`] sectors the
+/// outermost particle's radius, the median over the sectors (so a stray particle does not
+/// decide it), plus half a spacing (the particle's own extent), m. A percentile of all the radii
+/// would read inside the front by a fraction the profile's shape sets: for Huppert's
+/// h ∝ (1 − r²/r_N²)^⅓ the outer 1 % of the volume lies beyond 0.984 r_N, 12 % low in r_N⁸.
+fn current_front(position: &[Vec3], spacing: f64) -> f64 {
+    let mut outermost = [0.0f32; HUPPERT_SECTORS];
+    for x in position {
+        let angle = x.y.atan2(x.x) + std::f32::consts::PI;
+        let sector = ((angle / std::f32::consts::TAU * HUPPERT_SECTORS as f32) as usize).min(HUPPERT_SECTORS - 1);
+        outermost[sector] = outermost[sector].max(x.truncate().length());
+    }
+    outermost.sort_by(f32::total_cmp);
+    let median = 0.5 * f64::from(outermost[HUPPERT_SECTORS / 2 - 1] + outermost[HUPPERT_SECTORS / 2]);
+    median + 0.5 * spacing
+}
+
+fn huppert_current(case: Case, variant: Variant, level: usize, spacing: f64) -> Result<CaseResult, ValidateError> {
+    let density = 1000.0;
+    let text = format!(
+        r#"
+[scene]
+particle_spacing = {spacing}
+fps = 4
+frames = 24
+[[material]]
+name = "syrup"
+density = {density}
+yield_stress = 0.0
+consistency = {consistency}
+power_index = 1.0
+[[object]]
+name = "cylinder"
+material = "syrup"
+primitive = {{ cylinder = {{ base = [0.0, 0.0, 0.0], axis = "Z", radius = {HUPPERT_RADIUS}, height = {HUPPERT_RADIUS} }} }}
+[[collider]]
+ground = {{ height = 0.0 }}
+friction = 1.0
+"#,
+        consistency = HUPPERT_VISCOSITY * density
+    );
+    let mut run = Runner::new(case.name(), parse_scene(case.name(), &text)?, variant)?;
+    // The volume the particles carry, not the cylinder's: r_N⁸ goes as V³, so the lattice's
+    // few per cent of volume error would enter the rate three times over.
+    let volume = run.sim.particles().mass.iter().map(|&m| f64::from(m) / density).sum::<f64>();
+    let mut samples = Vec::new();
+    while !run.sim.finished() {
+        run.frame()?;
+        let t = run.sim.clock().time;
+        if t >= 2.0 - 1e-9 {
+            samples.push((t, current_front(&run.sim.particles().position, spacing).powi(8)));
+        }
+    }
+    let rate = exact::huppert_front_rate(9.81, volume, HUPPERT_VISCOSITY);
+    let ratio = least_squares_slope(&samples) / rate;
+    let front = samples.last().map_or(f64::NAN, |&(_, r8)| r8.powf(0.125));
+    let metrics = vec![
+        Metric::against("r_N⁸ slope over 2–6 s / 0.13591 g V³/ν", ratio, 1.0),
+        Metric::against("r_N at 6 s, m (Huppert from t = 0)", front, (rate * 6.0).powf(0.125)),
+        Metric::against("particle volume / cylinder volume", volume / (std::f64::consts::PI * HUPPERT_RADIUS.powi(3)), 1.0),
+    ];
+    Ok(run.result(variant.label(), level, spacing, ErrorNorms::scalar((ratio - 1.0).abs()), case.bound_for(variant), metrics))
 }
 
 /// A stopped heap's height may change by at most this many spacings over the last second.

@@ -211,9 +211,26 @@ pub fn pashias_slump(dimensionless_yield_stress: f64) -> f64 {
     if twice >= 1.0 { 0.0 } else { 1.0 - twice * (1.0 - twice.ln()) }
 }
 
+/// The growth rate of r_N⁸, m⁸/s, of Huppert's (1982, J. Fluid Mech. 121, eq. 3.9)
+/// axisymmetric viscous gravity current of fixed volume V (m³) and kinematic viscosity ν (m²/s)
+/// on a no-slip plane under gravity g (m/s²): r_N = η_N (g V³/(3ν))^⅛ t^⅛ with
+/// η_N⁸ = 1024/(81π³) (η_N = 0.894), so r_N⁸ = 1024/(243π³) g V³ t/ν = 0.13591 g V³ t/ν, from a
+/// virtual origin in time.
+pub fn huppert_front_rate(gravity: f64, volume: f64, kinematic_viscosity: f64) -> f64 {
+    1024.0 / (243.0 * std::f64::consts::PI.powi(3)) * gravity * volume.powi(3) / kinematic_viscosity
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn huppert_rate_has_the_papers_coefficient() {
+        // Huppert's η_N = 0.894 (to its 3 digits) and the 0.13591 (to its 5).
+        let coefficient = huppert_front_rate(1.0, 1.0, 1.0);
+        assert!((coefficient - 0.13591).abs() < 5e-6, "{coefficient}");
+        assert!(((3.0 * coefficient).powf(0.125) - 0.894).abs() < 5e-4);
+    }
 
     #[test]
     fn erf_matches_tabulated_values() {

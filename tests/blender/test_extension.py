@@ -163,8 +163,11 @@ def check_volume(collection, settings, bake_dir, stem):
     assert shown_volume_file(volume, FRAME_START + 2) == f"{stem}.0003.vdb"
     assert settings.status == f"Baked {FRAMES} frames"
     # The level-set surface follows the points at the first and last frames: it encloses their volume,
-    # N × spacing³, within 12 % (measured 1 % to 7 %), and each side of its box is within 1.5 spacings
-    # of theirs (smoothing rounds off thin tips, the particle radius pads flat sides; measured up to 1).
+    # N × spacing³, within 15 %, and each side of its box is within 1.5 spacings of theirs (smoothing
+    # rounds off thin tips, the particle radius pads flat sides; measured up to 1). The padding is a
+    # share of a film's thickness, so the excess grows as the melt thins: measured 3.5 % (Suzanne)
+    # and 1.7 % (bunny) at the first frame, 11.9 % and 2.8 % at the last, where Suzanne's melt has
+    # run down onto the ground (10.6 % before the DFSPH solve order of issue 11 changed her flow).
     cloud = next(o for o in collection.objects if o.type == "POINTCLOUD")
     spacing = settings.particle_spacing
     for scene_frame in (FRAME_START, FRAME_END):
@@ -174,7 +177,7 @@ def check_volume(collection, settings, bake_dir, stem):
         high = vertices.max(axis=0) - points.max(axis=0)
         ratio = enclosed_volume(vertices, triangles) / (len(points) * spacing**3)
         print(f"{stem} frame {scene_frame}: surface box minus points box, low {low.round(4)}, high {high.round(4)} m; volume / (N spacing³) {ratio:.3f}")
-        assert abs(ratio - 1.0) < 0.12, (scene_frame, ratio)
+        assert abs(ratio - 1.0) < 0.15, (scene_frame, ratio)
         assert np.all(np.abs(low) < 1.5 * spacing) and np.all(np.abs(high) < 1.5 * spacing), (scene_frame, low, high)
 
 
