@@ -289,6 +289,44 @@ fn dfsph_keeps_the_density_error_within_its_tolerance_on_a_dam_break() {
     assert!(front > 0.2, "front at {front} m");
 }
 
+/// Melt on its own frozen base (the default DFSPH with implicit viscosity): an 8 × 8 × 8 cm wax
+/// block, 20 °C at the ground to 80 °C at the top, 5 mm spacing, 0.5 s. The base is a rigid body the
+/// ground stops, and the melt above it must not be pressed into it: the density measured at every
+/// frame stays within 3 × the 5e-4 tolerance in the mean (measured at most 1.3e-3) and 10 % at the
+/// worst particle, the dam break's bound (measured 4.8 %). Run with `[thermal] ambient = 20.0`
+/// (measured there 3.7 % and 1.4e-3), the solver without the divergence solve after the viscous
+/// solve reached 65 % and 7 % (the melt sank into its base), and the order before that (viscous
+/// solve first) 1.0 % and 8e-4.
+#[test]
+fn melt_on_its_frozen_base_stays_incompressible() {
+    let text = r#"
+[scene]
+fps = 24
+frames = 12
+particle_spacing = 0.005
+[[material]]
+name = "wax"
+preset = "paraffin_wax"
+[[object]]
+name = "block"
+material = "wax"
+primitive = { box = { min = [-0.04, -0.04, 0.0], max = [0.04, 0.04, 0.08] } }
+temperature = { gradient = { axis = "Z", from = 20.0, to = 80.0 } }
+[[collider]]
+ground = { height = 0.0 }
+friction = 0.5
+"#;
+    let mut sim = common::simulation(text);
+    let mut worst = (0.0f64, 0.0f64);
+    while !sim.finished() {
+        let stats = sim.advance_frame().unwrap().clone();
+        worst = (worst.0.max(stats.density_error_mean), worst.1.max(stats.density_error_max));
+        assert!(stats.density_error_mean <= 1.5e-3, "frame {}: mean density error {}", stats.frame, stats.density_error_mean);
+        assert!(stats.density_error_max <= 0.1, "frame {}: max density error {}", stats.frame, stats.density_error_max);
+    }
+    eprintln!("melt on its frozen base: worst mean density error {:e}, max {:e}", worst.0, worst.1);
+}
+
 /// A water column at 1 cm spacing released for 0.4 s: ν T / Δx² = 0.004, under the 0.01 at which
 /// `viscosity = "auto"` leaves a Newtonian term out. Left out, the flow is that of the explicit
 /// viscous run until the front meets the far wall (t ≤ 0.12 s; after the splash the two runs
