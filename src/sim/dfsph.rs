@@ -84,9 +84,10 @@ pub struct DfsphScratch {
     kappa_sum: Vec<f32>,
     /// Gain on each particle's push against the colliders ([`RigidClusters::pressure_gain`]).
     gain: Vec<f32>,
-    /// max(Dρᵢ/Dt, 0) of the velocity the constant-density solve left, kg/(m³·s): the rate
-    /// the divergence solve after the viscous solve allows ([`allow_rates`]).
-    allowed_rate: Vec<f32>,
+    /// Dρᵢ/Dt of the velocity the constant-density solve measured last, kg/(m³·s): after the
+    /// solve, that of the velocity it left, whose compression a divergence solve with
+    /// `allowances` lets stand.
+    rate: Vec<f32>,
 }
 
 impl DfsphScratch {
@@ -96,7 +97,7 @@ impl DfsphScratch {
         &self.gain
     }
 
-    /// Bytes per particle: α, κ, Σκ, the gain and the allowed rate ([`super::memory`]).
+    /// Bytes per particle: α, κ, Σκ, the gain and the rate ([`super::memory`]).
     pub const BYTES_PER_PARTICLE: usize = 5 * size_of::<f32>();
     /// Bytes per fluid pair: the pair gradient.
     pub const BYTES_PER_PAIR: usize = size_of::<Vec3>();
@@ -147,19 +148,7 @@ pub fn prepare(fluid: FluidView<'_>, boundary: BoundaryView<'_>, scratch: &mut D
     });
     scratch.kappa.resize(n, 0.0);
     scratch.kappa_sum.resize(n, 0.0);
-}
-
-/// Records max(Dρᵢ/Dt, 0) of `velocity` (the constant-density solve's result) as the rate a
-/// later divergence solve with `allowances` lets stand: that solve then removes only the
-/// compression rate that the velocity changes in between added, neither the standing
-/// compression (the density solve's) nor an under-dense particle's return to its rest density.
-///
-/// Reads `fluid`, `boundary`, `velocity`, the prepared `scratch`; writes its allowed rates.
-pub fn allow_rates(fluid: FluidView<'_>, boundary: BoundaryView<'_>, velocity: &[Vec3], scratch: &mut DfsphScratch) {
-    let DfsphScratch { fluid_gradient, wall_gradient, allowed_rate, .. } = scratch;
-    let pairs = Pairs { fluid, boundary, fluid_gradient, wall_gradient };
-    allowed_rate.resize(fluid.len(), 0.0);
-    allowed_rate.par_iter_mut().enumerate().for_each(|(i, allowed)| *allowed = density_rate(pairs, velocity, i).max(0.0));
+    scratch.rate.resize(n, 0.0);
 }
 
 /// The divergence solve (Bender & Koschier 2017, Algorithm 2): corrects `velocity` until the
@@ -183,13 +172,13 @@ pub fn solve_divergence(
     let rigid_motion = rigid.is_some_and(|clusters| clusters.cluster_count() > 0);
     let mut report = PressureReport::default();
     loop {
-        let DfsphScratch { fluid_gradient, wall_gradient, factor, kappa, allowed_rate, .. } = &mut *scratch;
+        let DfsphScratch { fluid_gradient, wall_gradient, factor, kappa, rate: allowed_rate, .. } = &mut *scratch;
         let allowed_rate: &[f32] = if allowances { allowed_rate } else { &[] };
         let pairs = Pairs { fluid, boundary, fluid_gradient, wall_gradient };
         let velocity_now = &*velocity;
         let error_sum = ordered_sum_mut(kappa, |i, k| {
             let crowded = fluid.neighbours.of(i).len() + boundary.neighbours.of(i).len() >= MIN_NEIGHBOURS_FOR_DIVERGENCE;
-            let allowed = if allowed_rate.is_empty() { 0.0 } else { allowed_rate[i] };
+            let allowed = if allowed_rate.is_empty() { 0.0 } else { allowed_rate[i].max(0.0) };
             let rate = if crowded { (density_rate(pairs, velocity_now, i) - allowed).max(0.0) } else { 0.0 };
             *k = rate / dt * factor[i];
             f64::from(dt * rate / fluid.rest_density[i])
@@ -218,7 +207,9 @@ pub struct DivergenceStep<'a> {
     /// Iterations to run even when the mean is already within the tolerance: the mean hides a
     /// local compression that the last velocity change made.
     pub min_iterations: u32,
-    /// Only the compression rate above [`allow_rates`]'s counts (else all of it).
+    /// Only the compression rate added since the last constant-density solve counts, above the
+    /// rate its velocity had (else all of it): neither a standing compression, the density
+    /// solve's, nor an under-dense particle's return to its rest density is pushed.
     pub allowances: bool,
     /// The step, s.
     pub dt: f32,
@@ -278,17 +269,19 @@ pub fn solve_density(
     scratch.kappa_sum.fill(0.0);
     let inverse_dt_squared = 1.0 / (dt * dt);
     loop {
-        let DfsphScratch { fluid_gradient, wall_gradient, factor, kappa, kappa_sum, gain, .. } = &mut *scratch;
+        let DfsphScratch { fluid_gradient, wall_gradient, factor, kappa, kappa_sum, gain, rate } = &mut *scratch;
         let pairs = Pairs { fluid, boundary, fluid_gradient, wall_gradient };
         let velocity_now = &*velocity;
-        let error_sum = ordered_sum_mut(kappa, |i, k| {
-            let predicted = density[i] + dt * density_rate(pairs, velocity_now, i);
+        let compression = |i: usize, rate: f32| {
             let rest = fluid.rest_density[i];
             let target = rest.max(density[i] - MAX_COMPRESSION_REMOVED_PER_STEP * rest);
-            let compression = (predicted - target).max(0.0);
-            *k = compression * inverse_dt_squared * factor[i];
-            f64::from(compression / fluid.rest_density[i])
+            (density[i] + dt * rate - target).max(0.0)
+        };
+        let error_sum = ordered_sum_mut(rate, |i, r| {
+            *r = density_rate(pairs, velocity_now, i);
+            f64::from(compression(i, *r) / fluid.rest_density[i])
         });
+        kappa.par_iter_mut().enumerate().for_each(|(i, k)| *k = compression(i, rate[i]) * inverse_dt_squared * factor[i]);
         kappa_sum.par_iter_mut().zip(kappa.par_iter()).for_each(|(total, k)| *total += *k);
         report.error = (error_sum / fluid.len().max(1) as f64) as f32;
         let converged = report.error <= control.density_tolerance && report.iterations >= MIN_DENSITY_ITERATIONS;

@@ -939,7 +939,7 @@ impl Simulation {
     ///    sequential impulses ([`super::rigid::RigidClusters::hold_on_colliders`]);
     /// 6. DFSPH with implicit viscosity: a divergence solve ([`dfsph::solve_divergence`], at least
     ///    two iterations, projecting the rigid clusters after each) on the compression rate that
-    ///    steps 4 and 5 added to the one step 3 left ([`dfsph::allow_rates`]);
+    ///    steps 4 and 5 added to the one step 3 left ([`dfsph::DivergenceStep::allowances`]);
     /// 7. x += dt v, and the containment safety net.
     ///
     /// Why the pressure comes first with implicit viscosity: in Bender & Koschier's order
@@ -1056,7 +1056,6 @@ impl Simulation {
                 if pressure_first {
                     let report = Self::constant_density_pass(fluid, walls, density_step, &mut particles.velocity, pressure, dfsph_scratch, times);
                     counters.count_density_solve(report);
-                    Self::timed(times, Stage::Pressure, || dfsph::allow_rates(fluid, walls, &particles.velocity, dfsph_scratch));
                 }
                 if implicit_viscosity {
                     let report = Self::timed(times, Stage::ViscositySolve, || {
