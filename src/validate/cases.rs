@@ -931,31 +931,52 @@ const HEAP_DENSITY: f64 = 1000.0;
 /// The heap cases' scene: a cylinder H = D = [`HEAP_HEIGHT`] of a GNF paste (K = 1 Pa·s, n = 1) on
 /// the ground (friction 0.5), 2 s at 24 fps.
 fn heap_scene(case: Case, spacing: f64, yield_stress: f64, jump: f64) -> Result<Scene, ValidateError> {
-    let radius = 0.5 * HEAP_HEIGHT;
-    let text = format!(
-        r#"
+    let material = format!(
+        "density = {HEAP_DENSITY}\nyield_stress = {yield_stress}\nconsistency = 1.0\npower_index = 1.0\njump_solid = {jump}\njump_liquid = {jump}"
+    );
+    let cylinder = GroundCylinder { spacing, radius: 0.5 * HEAP_HEIGHT, height: HEAP_HEIGHT, fps: 24, frames: 48, material: &material, friction: 0.5 };
+    parse_scene(case.name(), &cylinder.scene_text())
+}
+
+/// A cylinder of one material standing on the ground, axis along z: the heap and Huppert cases.
+struct GroundCylinder<'a> {
+    /// Particle spacing, m.
+    spacing: f64,
+    /// Radius and height, m.
+    radius: f64,
+    height: f64,
+    /// Frame rate and frame count.
+    fps: u32,
+    frames: u32,
+    /// The `[[material]]` fields.
+    material: &'a str,
+    /// The ground's friction.
+    friction: f64,
+}
+
+impl GroundCylinder<'_> {
+    /// The scene file's text.
+    fn scene_text(&self) -> String {
+        let GroundCylinder { spacing, radius, height, fps, frames, material, friction } = self;
+        format!(
+            r#"
 [scene]
 particle_spacing = {spacing}
-fps = 24
-frames = 48
+fps = {fps}
+frames = {frames}
 [[material]]
-name = "paste"
-density = {HEAP_DENSITY}
-yield_stress = {yield_stress}
-consistency = 1.0
-power_index = 1.0
-jump_solid = {jump}
-jump_liquid = {jump}
+name = "m"
+{material}
 [[object]]
 name = "cylinder"
-material = "paste"
-primitive = {{ cylinder = {{ base = [0.0, 0.0, 0.0], axis = "Z", radius = {radius}, height = {HEAP_HEIGHT} }} }}
+material = "m"
+primitive = {{ cylinder = {{ base = [0.0, 0.0, 0.0], axis = "Z", radius = {radius}, height = {height} }} }}
 [[collider]]
 ground = {{ height = 0.0 }}
-friction = 0.5
+friction = {friction}
 "#
-    );
-    parse_scene(case.name(), &text)
+        )
+    }
 }
 
 /// The heap's height h: the 98th percentile of the particle heights within r < H/4 of the axis
@@ -1041,28 +1062,9 @@ fn current_front(position: &[Vec3], spacing: f64) -> f64 {
 
 fn huppert_current(case: Case, variant: Variant, level: usize, spacing: f64) -> Result<CaseResult, ValidateError> {
     let density = 1000.0;
-    let text = format!(
-        r#"
-[scene]
-particle_spacing = {spacing}
-fps = 4
-frames = 24
-[[material]]
-name = "syrup"
-density = {density}
-yield_stress = 0.0
-consistency = {consistency}
-power_index = 1.0
-[[object]]
-name = "cylinder"
-material = "syrup"
-primitive = {{ cylinder = {{ base = [0.0, 0.0, 0.0], axis = "Z", radius = {HUPPERT_RADIUS}, height = {HUPPERT_RADIUS} }} }}
-[[collider]]
-ground = {{ height = 0.0 }}
-friction = 1.0
-"#,
-        consistency = HUPPERT_VISCOSITY * density
-    );
+    let material = format!("density = {density}\nyield_stress = 0.0\nconsistency = {}\npower_index = 1.0", HUPPERT_VISCOSITY * density);
+    let cylinder = GroundCylinder { spacing, radius: HUPPERT_RADIUS, height: HUPPERT_RADIUS, fps: 4, frames: 24, material: &material, friction: 1.0 };
+    let text = cylinder.scene_text();
     let mut run = Runner::new(case.name(), parse_scene(case.name(), &text)?, variant)?;
     // The volume the particles carry, not the cylinder's: r_N⁸ goes as V³, so the lattice's
     // few per cent of volume error would enter the rate three times over.
