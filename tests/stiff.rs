@@ -292,11 +292,13 @@ fn dfsph_keeps_the_density_error_within_its_tolerance_on_a_dam_break() {
 /// Melt on its own frozen base (the default DFSPH with implicit viscosity): an 8 × 8 × 8 cm wax
 /// block, 20 °C at the ground to 80 °C at the top, 5 mm spacing, 0.5 s. The base is a rigid body the
 /// ground stops, and the melt above it must not be pressed into it: the density measured at every
-/// frame stays within 3 × the 5e-4 tolerance in the mean (measured at most 1.3e-3) and 10 % at the
-/// worst particle, the dam break's bound (measured 4.8 %). Run with `[thermal] ambient = 20.0`
-/// (measured there 3.7 % and 1.4e-3), the solver without the divergence solve after the viscous
-/// solve reached 65 % and 7 % (the melt sank into its base), and the order before that (viscous
-/// solve first) 1.0 % and 8e-4.
+/// frame stays within 3 × the 5e-4 tolerance in the mean (measured at most 1.1e-3) and 10 % at the
+/// worst particle, the dam break's bound (measured 2.7 %). Measured before the melt pressed into
+/// the body counted as a contact in the divergence solve after the viscous solve
+/// ([`viscomelt::sim::dfsph`]'s allowances): 1.3e-3 and 4.8 %. Run with `[thermal] ambient = 20.0`
+/// (measured there 3.7 % and 1.4e-3 before that change), the solver without the divergence solve
+/// after the viscous solve reached 65 % and 7 % (the melt sank into its base), and the order
+/// before that (viscous solve first) 1.0 % and 8e-4.
 #[test]
 fn melt_on_its_frozen_base_stays_incompressible() {
     let text = r#"

@@ -22,7 +22,7 @@
 use glam::Vec3;
 use rayon::prelude::*;
 
-use super::rigid::RigidClusters;
+use super::rigid::{ColliderContact, RigidClusters};
 use super::sum::ordered_sum_mut;
 use super::view::{BoundaryView, FluidView};
 
@@ -88,6 +88,12 @@ pub struct DfsphScratch {
     /// solve, that of the velocity it left, whose compression a divergence solve with
     /// `allowances` lets stand.
     rate: Vec<f32>,
+    /// Rows a divergence solve with rigid clusters leaves as they are: held rows and the
+    /// members of bodies resting on a collider ([`RigidStep`]).
+    fixed: Vec<bool>,
+    /// Rigid members and the particles with a rigid neighbour, in a divergence solve with rigid
+    /// clusters ([`allowance`]).
+    touching: Vec<bool>,
 }
 
 impl DfsphScratch {
@@ -97,8 +103,9 @@ impl DfsphScratch {
         &self.gain
     }
 
-    /// Bytes per particle: α, κ, Σκ, the gain and the rate ([`super::memory`]).
-    pub const BYTES_PER_PARTICLE: usize = 5 * size_of::<f32>();
+    /// Bytes per particle: α, κ, Σκ, the gain, the rate, the fixed and the touching rows
+    /// ([`super::memory`]).
+    pub const BYTES_PER_PARTICLE: usize = 5 * size_of::<f32>() + 2 * size_of::<bool>();
     /// Bytes per fluid pair: the pair gradient.
     pub const BYTES_PER_PAIR: usize = size_of::<Vec3>();
     /// Bytes per fluid–boundary pair: the wall gradient.
@@ -153,14 +160,15 @@ pub fn prepare(fluid: FluidView<'_>, boundary: BoundaryView<'_>, scratch: &mut D
 
 /// The divergence solve (Bender & Koschier 2017, Algorithm 2): corrects `velocity` until the
 /// mean of dt · max(Dρᵢ/Dt, 0)/ρ0ᵢ is at most the tolerance, only compression counting and
-/// only at particles with [`MIN_NEIGHBOURS_FOR_DIVERGENCE`] neighbours.
+/// only at particles with [`MIN_NEIGHBOURS_FOR_DIVERGENCE`] neighbours or over their rest
+/// density.
 ///
 /// Rows with `held[i]` (empty: none) keep their velocity: a wall of held particles is given.
 /// With `rigid`, the clusters take the rigid motion of their members' momentum after every
-/// iteration, as in [`solve_density`].
+/// iteration, as in [`solve_density`], and meet the colliders ([`RigidStep`]).
 ///
-/// Reads `fluid` (positions, masses, rest densities, neighbours), `boundary` (neighbours), `held`,
-/// `rigid`, the prepared `scratch`; writes `velocity`.
+/// Reads `fluid` (positions, masses, rest densities, neighbours), `boundary` (neighbours),
+/// `density`, `held`, `rigid`, the prepared `scratch`; writes `velocity`.
 pub fn solve_divergence(
     fluid: FluidView<'_>,
     boundary: BoundaryView<'_>,
@@ -168,17 +176,37 @@ pub fn solve_divergence(
     velocity: &mut [Vec3],
     scratch: &mut DfsphScratch,
 ) -> PressureReport {
-    let DivergenceStep { held, rigid, min_iterations, allowances, dt, control } = step;
-    let rigid_motion = rigid.is_some_and(|clusters| clusters.cluster_count() > 0);
+    let DivergenceStep { density, held, rigid, min_iterations, allowances, dt, control } = step;
+    let rigid = rigid.filter(|bodies| bodies.clusters.cluster_count() > 0);
+    if let Some(RigidStep { clusters, friction, pressure }) = rigid {
+        let DfsphScratch { gain, fixed, .. } = &mut *scratch;
+        let contact = ColliderContact { friction, pressure, density, gain, dt };
+        clusters.resting(fluid, boundary, contact, fixed);
+        for (f, &h) in fixed.iter_mut().zip(held) {
+            *f |= h;
+        }
+        let rigid_rows = &clusters.rigid;
+        scratch.touching.resize(fluid.len(), false);
+        scratch.touching.par_iter_mut().enumerate().for_each(|(i, t)| {
+            *t = rigid_rows[i] || fluid.neighbours.of(i).iter().any(|&j| rigid_rows[j as usize]);
+        });
+    }
     let mut report = PressureReport::default();
     loop {
-        let DfsphScratch { fluid_gradient, wall_gradient, factor, kappa, rate: allowed_rate, .. } = &mut *scratch;
+        let DfsphScratch { fluid_gradient, wall_gradient, factor, kappa, rate: allowed_rate, fixed, touching, .. } = &mut *scratch;
         let allowed_rate: &[f32] = if allowances { allowed_rate } else { &[] };
         let pairs = Pairs { fluid, boundary, fluid_gradient, wall_gradient };
         let velocity_now = &*velocity;
         let error_sum = ordered_sum_mut(kappa, |i, k| {
-            let crowded = fluid.neighbours.of(i).len() + boundary.neighbours.of(i).len() >= MIN_NEIGHBOURS_FOR_DIVERGENCE;
-            let allowed = if allowed_rate.is_empty() { 0.0 } else { allowed_rate[i].max(0.0) };
+            let over_dense = density.get(i).map(|&d| d / fluid.rest_density[i] - 1.0);
+            let crowded = fluid.neighbours.of(i).len() + boundary.neighbours.of(i).len() >= MIN_NEIGHBOURS_FOR_DIVERGENCE
+                || over_dense.is_some_and(|e| e > 0.0);
+            let allowed = if allowed_rate.is_empty() {
+                0.0
+            } else {
+                let overlap = rigid.is_some() && touching[i] && over_dense.is_some_and(|e| e > control.density_tolerance);
+                allowance(allowed_rate[i], overlap)
+            };
             let rate = if crowded { (density_rate(pairs, velocity_now, i) - allowed).max(0.0) } else { 0.0 };
             *k = rate / dt * factor[i];
             f64::from(dt * rate / fluid.rest_density[i])
@@ -188,33 +216,79 @@ pub fn solve_divergence(
         if converged || report.iterations >= control.max_iterations {
             return report;
         }
-        correct(pairs, kappa, &[], held, dt, velocity);
-        if let Some(clusters) = rigid.filter(|_| rigid_motion) {
-            clusters.project(fluid.position, fluid.mass, velocity);
+        correct(pairs, kappa, &[], if rigid.is_some() { fixed } else { held }, dt, velocity);
+        if let Some(bodies) = rigid {
+            bodies.clusters.project(fluid.position, fluid.mass, velocity);
         }
         report.iterations += 1;
+    }
+}
+
+/// The compression rate that a divergence solve with allowances lets a particle keep, given
+/// the rate `left` that the constant-density solve left it.
+///
+/// A fluid row keeps max(`left`, 0): its standing compression is the next step's density
+/// solve's, whose push the viscous solve then meets, so a yield-stress plug at rest is not
+/// pushed here past its viscous stress (where a push after the viscous solve crept: a heap
+/// slump read s' = 0.571 for 0.472 and was still moving). A rigid member, or a particle with
+/// a rigid neighbour, over its rest density beyond the tolerance (`overlap`) keeps only
+/// `left`, the density solve's decompression too: its compression is melt pressed into a body,
+/// which the viscous solve, where rigid rows are given walls, cannot relieve (the no-slip wall
+/// damps the melt's motion away from it), so it is a contact, resolved after the viscous solve
+/// as the collider contacts are. Held to max(`left`, 0) there, it was never removed and grew:
+/// the demo's mean density error rose to 9e-4 and its worst particle to 29 % (2.2e-4 and 7 %
+/// with the rigid members only, 1.5e-4 and 7 % with the melt touching them too; the wax block
+/// of `tests/stiff.rs`: 1.7e-3 and 3 % with the members only, 1.1e-3 and 3 % with the melt).
+fn allowance(left: f32, overlap: bool) -> f32 {
+    if overlap {
+        left
+    } else {
+        left.max(0.0)
     }
 }
 
 /// The inputs of [`solve_divergence`] besides the views and the velocities.
 #[derive(Debug, Clone, Copy)]
 pub struct DivergenceStep<'a> {
+    /// Densities at the start of the step (empty: not known), kg/m³. A particle over its rest
+    /// density is corrected however few neighbours it has: it is pressed, not filling in.
+    pub density: &'a [f32],
     /// Rows whose velocity is given (held particles; empty: none).
     pub held: &'a [bool],
-    /// Rigid clusters to project after every iteration (`None`: their members are corrected as
-    /// fluid, and projected later in the step).
-    pub rigid: Option<&'a RigidClusters>,
+    /// Rigid clusters to project after every iteration and hold on the colliders (`None`: their
+    /// members are corrected as fluid, and projected later in the step).
+    pub rigid: Option<RigidStep<'a>>,
     /// Iterations to run even when the mean is already within the tolerance: the mean hides a
     /// local compression that the last velocity change made.
     pub min_iterations: u32,
     /// Only the compression rate added since the last constant-density solve counts, above the
-    /// rate its velocity had (else all of it): neither a standing compression, the density
-    /// solve's, nor an under-dense particle's return to its rest density is pushed.
+    /// rate its velocity had ([`allowance`]; else all of it): neither a standing compression in
+    /// the fluid, the density solve's, nor an under-dense particle's return to its rest density
+    /// is pushed.
     pub allowances: bool,
     /// The step, s.
     pub dt: f32,
     /// Stopping rules.
     pub control: PressureControl,
+}
+
+/// The rigid clusters in a divergence solve after the constant-density solve. A body pressed
+/// against a collider ([`RigidClusters::resting`], with the gains the density solve left) is
+/// a wall there, its velocity left as the collider contacts set it: the collider carries the
+/// push of the melt on it. Moved by that push, the body sank into the ground, where the
+/// containment net stopped it one member at a time and squashed its base (the demo's rigid
+/// base reached 0.39 spacing from the ground from 0.5); stopped after every iteration by
+/// the contacts instead, it took half of each push from the melt, which stayed compressed
+/// (the wax block of `tests/stiff.rs` read a mean density error of 1.7e-3). Every other body
+/// takes the rigid motion of its momentum after every iteration.
+#[derive(Debug, Clone, Copy)]
+pub struct RigidStep<'a> {
+    /// The clusters.
+    pub clusters: &'a RigidClusters,
+    /// Friction f of each collider, 0–1.
+    pub friction: &'a [f32],
+    /// The constant-density solve's pressure of each particle, Pa.
+    pub pressure: &'a [f32],
 }
 
 /// The start-of-step state and the controls of one constant-density solve.
@@ -269,7 +343,7 @@ pub fn solve_density(
     scratch.kappa_sum.fill(0.0);
     let inverse_dt_squared = 1.0 / (dt * dt);
     loop {
-        let DfsphScratch { fluid_gradient, wall_gradient, factor, kappa, kappa_sum, gain, rate } = &mut *scratch;
+        let DfsphScratch { fluid_gradient, wall_gradient, factor, kappa, kappa_sum, gain, rate, .. } = &mut *scratch;
         let pairs = Pairs { fluid, boundary, fluid_gradient, wall_gradient };
         let velocity_now = &*velocity;
         let compression = |i: usize, rate: f32| {
@@ -344,3 +418,4 @@ fn correct(pairs: Pairs<'_>, kappa: &[f32], wall_gain: &[f32], fixed: &[bool], d
         *v -= dt * push;
     });
 }
+

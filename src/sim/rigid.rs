@@ -291,6 +291,24 @@ impl RigidClusters {
         self.set_velocities(&motions, fluid.position, velocity);
     }
 
+    /// Marks in `resting` the members of every cluster pressed against a collider, that is with
+    /// a member that [`Self::hold_on_colliders`] takes as a contact (a positive pressure and
+    /// collider neighbours); every other row is false.
+    ///
+    /// Reads `fluid` (positions, rest densities), `boundary`, `contact`; writes `resting`.
+    pub fn resting(&self, fluid: FluidView<'_>, boundary: BoundaryView<'_>, contact: ColliderContact<'_>, resting: &mut Vec<bool>) {
+        resting.clear();
+        resting.resize(fluid.len(), false);
+        for c in 0..self.cluster_count() {
+            let members = self.members_of(c);
+            if members.iter().any(|&i| Contact::of(i as usize, fluid, boundary, contact, DVec3::ZERO).is_some()) {
+                for &i in members {
+                    resting[i as usize] = true;
+                }
+            }
+        }
+    }
+
     /// Moves every cluster as a rigid body over `dt`: xᵢ ← X + V dt + R(ω dt)(xᵢ − X) and
     /// vᵢ ← V + ω × (xᵢ − X)′, with R the rotation by the angle |ω| dt about ω. Integrating the
     /// rotation exactly keeps the body's shape and its angular momentum, where x += dt v would

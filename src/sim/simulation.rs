@@ -731,7 +731,7 @@ impl Simulation {
         let (dt, control) = (self.last_dt as f32, self.settings.pressure_control);
         Self::timed(&mut self.run_times, Stage::Pressure, || {
             dfsph::prepare(fluid, walls, &mut scratch.dfsph);
-            let step = dfsph::DivergenceStep { held, rigid: None, min_iterations: 0, allowances: false, dt, control };
+            let step = dfsph::DivergenceStep { density: &[], held, rigid: None, min_iterations: 0, allowances: false, dt, control };
             let report = dfsph::solve_divergence(fluid, walls, step, velocity, &mut scratch.dfsph);
             counters.divergence_iterations += report.iterations;
         });
@@ -938,8 +938,9 @@ impl Simulation {
     /// 5. rigid clusters pressed against a collider: non-penetration and Coulomb friction by
     ///    sequential impulses ([`super::rigid::RigidClusters::hold_on_colliders`]);
     /// 6. DFSPH with implicit viscosity: a divergence solve ([`dfsph::solve_divergence`], at least
-    ///    two iterations, projecting the rigid clusters after each) on the compression rate that
-    ///    steps 4 and 5 added to the one step 3 left ([`dfsph::DivergenceStep::allowances`]);
+    ///    two iterations, projecting the rigid clusters after each and holding them on the
+    ///    colliders as in step 5) on the compression rate that steps 4 and 5 added to the one
+    ///    step 3 left, and on melt overlapping a rigid body ([`dfsph::DivergenceStep::allowances`]);
     /// 7. x += dt v, and the containment safety net.
     ///
     /// Why the pressure comes first with implicit viscosity: in Bender & Koschier's order
@@ -1098,7 +1099,8 @@ impl Simulation {
                 if pressure_first {
                     let report = Self::timed(times, Stage::Pressure, || {
                         let min_iterations = dfsph::MIN_DENSITY_ITERATIONS;
-                        let divergence_step = dfsph::DivergenceStep { held, rigid: Some(rigid), min_iterations, allowances: true, dt: step, control: settings.pressure_control };
+                        let bodies = dfsph::RigidStep { clusters: rigid, friction: collider_friction, pressure };
+                        let divergence_step = dfsph::DivergenceStep { density, held, rigid: Some(bodies), min_iterations, allowances: true, dt: step, control: settings.pressure_control };
                         dfsph::solve_divergence(fluid, walls, divergence_step, &mut particles.velocity, dfsph_scratch)
                     });
                     counters.divergence_iterations += report.iterations;
