@@ -1,6 +1,6 @@
 //! The flow cases of REFERENCES.md through `viscomelt validate`'s case code at its coarsest
-//! resolution: the GNF rheometer (V2) and the conservation checks. V10 (rest) runs in
-//! tests/rest.rs.
+//! resolution: the GNF rheometer (V2), the conservation checks and Huppert's viscous current.
+//! V10 (rest) runs in tests/rest.rs.
 
 use viscomelt::validate::{Case, CaseResult, Variant};
 
@@ -74,5 +74,15 @@ fn uniform_translation_is_galilean() {
             let dv = r.metrics.iter().find(|m| m.name == "max |v − v0| / |v0|").expect("metric");
             assert!(dv.value < 1e-4, "{}: velocity error {}", r.series, dv.value);
         }
+    }
+}
+
+/// Huppert's (1982) axisymmetric viscous gravity current (`huppert-current`, DFSPH, 14 particles
+/// across R0 = H = 6.8 cm, ν = 0.1 m²/s, no-slip ground, 6 s): r_N⁸ grows at 0.13591 g V³/ν over
+/// 2–6 s within the 10 %, V the volume the particles fill.
+#[test]
+fn a_viscous_current_spreads_at_hupperts_rate() {
+    for r in coarsest(Case::HuppertCurrent, Variant::DFSPH_IMPLICIT) {
+        assert!(r.error.e2 < 0.1, "{}: |slope / exact − 1| = {}", r.series, r.error.e2);
     }
 }

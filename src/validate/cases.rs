@@ -182,7 +182,7 @@ impl Case {
             Case::HeapAtRest => "yield-stress cylinder under its yield stress (τ0 = 600 Pa > ρ g H = 490 Pa, J = 1e6): the largest particle displacement from t = 0.5 s to 2 s, / spacing",
             Case::HeapSlump => "yield-stress slump (H = D = 5 cm, τ0 = 50 Pa, K = 1 Pa·s, J = 1e4, ground friction 0.5): |s' − s'_Pashias| at t = 2 s, s' = (H − h)/H with h the 98th percentile height within r < H/4; series \"rest\": the height change over the last second, / spacing",
             Case::Incline => "Bingham layer h = 5 mm (τ0 = 5 Pa, μp = 1 Pa·s) on a plane tilted along x, periodic in x, z: G = ρ g sin θ = 2 τ0/h, u = v_x at t = 0.6 s against the free-surface Bingham profile (plug τ0/G deep), / plug speed, series per J; series \"still\": G h = 0.8 τ0, the largest displacement after 0.2 s, / spacing",
-            Case::HuppertCurrent => "Newtonian cylinder R0 = H = 6.8 cm, ν = 0.1 m²/s, on a no-slip ground (friction 1), 6 s: |slope / 0.13591 g V³/ν − 1| of r_N⁸ against t over 2–6 s (Huppert 1982), r_N the median over 32 sectors of the outermost particle's radius plus half a spacing, V the particles' volume",
+            Case::HuppertCurrent => "Newtonian cylinder R0 = H = 6.8 cm, ν = 0.1 m²/s, on a no-slip ground (friction 1), 6 s: |slope / 0.13591 g V³/ν − 1| of r_N⁸ against t over 2–6 s (Huppert 1982), r_N the median over 32 sectors of the outermost particle's radius plus half a spacing, V the volume the particles fill (their count × spacing³)",
             Case::TwoDensityContact => "wax (900 kg/m³, 80 °C) and aluminium (2700 kg/m³, 20 °C) blocks 2 × 0.6 × 0.6 cm touching along a face, J = 1e8, no gravity, 2 s: the largest change of the gap between their faces, / spacing (metrics: the aluminium face layer against the contact temperature, the wax face layer against semi-infinite conduction from it)",
             Case::TwoLayerRest => "4 cm of a 3000 kg/m³ Newtonian liquid under 4 cm of a 1000 kg/m³ one in an open box, after 0.8 s: the worse of the two layers' |dp/dz / (−ρ g) − 1| over their interiors (2.5 spacings from floor, interface and surface)",
             Case::Momentum => "|Σ m v − Σ m v0| / Σ m |v0| after 0.01 s of random velocities (0.1 m/s)",
@@ -1060,28 +1060,44 @@ fn current_front(position: &[Vec3], spacing: f64) -> f64 {
     median + 0.5 * spacing
 }
 
+/// The front r_N that the radial second moment of the particles gives under Huppert's
+/// similarity profile h ∝ (1 − r²/r_N²)^⅓: ⟨r²⟩ = (3/7) r_N² (the ratio of ∫ξ³(1 − ξ²)^⅓ dξ
+/// = 9/56 to ∫ξ(1 − ξ²)^⅓ dξ = 3/8), m. Every particle counts, so it does not hang on the front's
+/// discretisation; it differs from [`current_front`] where the profile is not yet Huppert's.
+fn moment_front(position: &[Vec3]) -> f64 {
+    let mean_square = position.iter().map(|x| f64::from(x.truncate().length_squared())).sum::<f64>() / position.len().max(1) as f64;
+    (7.0 / 3.0 * mean_square).sqrt()
+}
+
 fn huppert_current(case: Case, variant: Variant, level: usize, spacing: f64) -> Result<CaseResult, ValidateError> {
     let density = 1000.0;
     let material = format!("density = {density}\nyield_stress = 0.0\nconsistency = {}\npower_index = 1.0", HUPPERT_VISCOSITY * density);
     let cylinder = GroundCylinder { spacing, radius: HUPPERT_RADIUS, height: HUPPERT_RADIUS, fps: 4, frames: 24, material: &material, friction: 1.0 };
     let text = cylinder.scene_text();
     let mut run = Runner::new(case.name(), parse_scene(case.name(), &text)?, variant)?;
-    // The volume the particles carry, not the cylinder's: r_N⁸ goes as V³, so the lattice's
-    // few per cent of volume error would enter the rate three times over.
-    let volume = run.sim.particles().mass.iter().map(|&m| f64::from(m) / density).sum::<f64>();
-    let mut samples = Vec::new();
+    // The volume the particles fill, one lattice cell each: r_N⁸ goes as V³, so the lattice's
+    // departure from the cylinder would enter the rate three times over. Not Σ m/ρ0: the masses
+    // are ρ0 over the kernel's lattice sum (the interior starts at rest density), 0.968 of
+    // ρ0 spacing³ with this kernel, and the fluid keeps the lattice's number density, so Σ m/ρ0
+    // reads the volume 3 % low and the rate 10 % high.
+    let volume = run.sim.particles().len() as f64 * spacing.powi(3);
+    let mut fronts = Vec::new();
+    let mut moments = Vec::new();
     while !run.sim.finished() {
         run.frame()?;
         let t = run.sim.clock().time;
         if t >= 2.0 - 1e-9 {
-            samples.push((t, current_front(&run.sim.particles().position, spacing).powi(8)));
+            let position = &run.sim.particles().position;
+            fronts.push((t, current_front(position, spacing).powi(8)));
+            moments.push((t, moment_front(position).powi(8)));
         }
     }
     let rate = exact::huppert_front_rate(9.81, volume, HUPPERT_VISCOSITY);
-    let ratio = least_squares_slope(&samples) / rate;
-    let front = samples.last().map_or(f64::NAN, |&(_, r8)| r8.powf(0.125));
+    let ratio = least_squares_slope(&fronts) / rate;
+    let front = fronts.last().map_or(f64::NAN, |&(_, r8)| r8.powf(0.125));
     let metrics = vec![
         Metric::against("r_N⁸ slope over 2–6 s / 0.13591 g V³/ν", ratio, 1.0),
+        Metric::against("the same with r_N = √(7⟨r²⟩/3), Huppert's profile's second moment", least_squares_slope(&moments) / rate, 1.0),
         Metric::against("r_N at 6 s, m (Huppert from t = 0)", front, (rate * 6.0).powf(0.125)),
         Metric::against("particle volume / cylinder volume", volume / (std::f64::consts::PI * HUPPERT_RADIUS.powi(3)), 1.0),
     ];
