@@ -45,7 +45,16 @@ pub const FORCE_COEFFICIENT: f64 = 0.15;
 pub const MAX_COMPRESSION_REMOVED_PER_STEP: f32 = 0.05;
 
 /// The constant-density solve always takes at least this many iterations (Bender & Koschier
-/// 2017, Algorithm 3: l < 2).
+/// 2017, Algorithm 3: l < 2). Those it takes with the mean already within the tolerance
+/// correct only the compression above the tolerance at each particle: they are there for a
+/// local compression that the mean hides, and a particle within the tolerance is not one.
+/// Pushing those too removed every sub-tolerance density ripple within one step, at velocities
+/// that go as the ripple over dt, so a sheared lattice's ripple acted as a viscosity that grew
+/// as the step shrank: V1 (Poiseuille start-up, DFSPH, explicit viscosity, dt ∝ Δx²) read E2
+/// 0.116, 0.104 and 0.172 at its three spacings, and reads 0.116, 0.077 and 0.058 (first order)
+/// with the band. The pressure a body resting on a collider needs (g dt² over the spacing, a
+/// few per cent a step) is far above the band, so [`RigidClusters::hold_on_colliders`] still
+/// finds its contacts, which it did not when the solve stopped at no iterations.
 pub const MIN_DENSITY_ITERATIONS: u32 = 2;
 
 /// Stopping rules of the two solves.
@@ -355,9 +364,10 @@ pub fn solve_density(
             *r = density_rate(pairs, velocity_now, i);
             f64::from(compression(i, *r) / fluid.rest_density[i])
         });
-        kappa.par_iter_mut().enumerate().for_each(|(i, k)| *k = compression(i, rate[i]) * inverse_dt_squared * factor[i]);
-        kappa_sum.par_iter_mut().zip(kappa.par_iter()).for_each(|(total, k)| *total += *k);
         report.error = (error_sum / fluid.len().max(1) as f64) as f32;
+        let deadband = if report.error <= control.density_tolerance { control.density_tolerance } else { 0.0 };
+        kappa.par_iter_mut().enumerate().for_each(|(i, k)| *k = (compression(i, rate[i]) - deadband * fluid.rest_density[i]).max(0.0) * inverse_dt_squared * factor[i]);
+        kappa_sum.par_iter_mut().zip(kappa.par_iter()).for_each(|(total, k)| *total += *k);
         let converged = report.error <= control.density_tolerance && report.iterations >= MIN_DENSITY_ITERATIONS;
         if converged || report.iterations >= control.max_iterations {
             // The last κ was measured, not applied.
