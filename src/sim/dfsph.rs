@@ -286,10 +286,9 @@ pub struct DivergenceStep<'a> {
 /// a wall there, its velocity left as the collider contacts set it: the collider carries the
 /// push of the melt on it. Moved by that push, the body sank into the ground, where the
 /// containment net stopped it one member at a time and squashed its base (the demo's rigid
-/// base reached 0.39 spacing from the ground from 0.5); stopped after every iteration by
-/// the contacts instead, it took half of each push from the melt, which stayed compressed
-/// (the wax block of `tests/stiff.rs` read a mean density error of 1.7e-3). Every other body
-/// takes the rigid motion of its momentum after every iteration.
+/// base reached 0.39 spacing from the ground from 0.5; held on the colliders after every
+/// iteration instead, it read the same densities as with this rule). Every other body takes
+/// the rigid motion of its momentum after every iteration.
 #[derive(Debug, Clone, Copy)]
 pub struct RigidStep<'a> {
     /// The clusters.
