@@ -100,9 +100,6 @@ pub struct DfsphScratch {
     /// Rows a divergence solve with rigid clusters leaves as they are: held rows and the
     /// members of bodies resting on a collider ([`RigidStep`]).
     fixed: Vec<bool>,
-    /// Rigid members and the particles with a rigid neighbour, in a divergence solve with rigid
-    /// clusters ([`allowance`]).
-    touching: Vec<bool>,
 }
 
 impl DfsphScratch {
@@ -112,9 +109,8 @@ impl DfsphScratch {
         &self.gain
     }
 
-    /// Bytes per particle: α, κ, Σκ, the gain, the rate, the fixed and the touching rows
-    /// ([`super::memory`]).
-    pub const BYTES_PER_PARTICLE: usize = 5 * size_of::<f32>() + 2 * size_of::<bool>();
+    /// Bytes per particle: α, κ, Σκ, the gain, the rate and the fixed rows ([`super::memory`]).
+    pub const BYTES_PER_PARTICLE: usize = 5 * size_of::<f32>() + size_of::<bool>();
     /// Bytes per fluid pair: the pair gradient.
     pub const BYTES_PER_PAIR: usize = size_of::<Vec3>();
     /// Bytes per fluid–boundary pair: the wall gradient.
@@ -174,7 +170,7 @@ pub fn prepare(fluid: FluidView<'_>, boundary: BoundaryView<'_>, scratch: &mut D
 ///
 /// Rows with `held[i]` (empty: none) keep their velocity: a wall of held particles is given.
 /// With `rigid`, the clusters take the rigid motion of their members' momentum after every
-/// iteration, as in [`solve_density`], and meet the colliders ([`RigidStep`]).
+/// iteration, as in [`solve_density`], and those resting on a collider are walls ([`RigidStep`]).
 ///
 /// Reads `fluid` (positions, masses, rest densities, neighbours), `boundary` (neighbours),
 /// `density`, `held`, `rigid`, the prepared `scratch`; writes `velocity`.
@@ -194,15 +190,10 @@ pub fn solve_divergence(
         for (f, &h) in fixed.iter_mut().zip(held) {
             *f |= h;
         }
-        let rigid_rows = &clusters.rigid;
-        scratch.touching.resize(fluid.len(), false);
-        scratch.touching.par_iter_mut().enumerate().for_each(|(i, t)| {
-            *t = rigid_rows[i] || fluid.neighbours.of(i).iter().any(|&j| rigid_rows[j as usize]);
-        });
     }
     let mut report = PressureReport::default();
     loop {
-        let DfsphScratch { fluid_gradient, wall_gradient, factor, kappa, rate: allowed_rate, fixed, touching, .. } = &mut *scratch;
+        let DfsphScratch { fluid_gradient, wall_gradient, factor, kappa, rate: allowed_rate, fixed, .. } = &mut *scratch;
         let allowed_rate: &[f32] = if allowances { allowed_rate } else { &[] };
         let pairs = Pairs { fluid, boundary, fluid_gradient, wall_gradient };
         let velocity_now = &*velocity;
@@ -213,7 +204,7 @@ pub fn solve_divergence(
             let allowed = if allowed_rate.is_empty() {
                 0.0
             } else {
-                let overlap = rigid.is_some() && touching[i] && over_dense.is_some_and(|e| e > control.density_tolerance);
+                let overlap = over_dense.is_some_and(|e| e > control.density_tolerance) && rigid.is_some_and(|bodies| bodies.touches(fluid, i));
                 allowance(allowed_rate[i], overlap)
             };
             let rate = if crowded { (density_rate(pairs, velocity_now, i) - allowed).max(0.0) } else { 0.0 };
@@ -264,8 +255,9 @@ pub struct DivergenceStep<'a> {
     pub density: &'a [f32],
     /// Rows whose velocity is given (held particles; empty: none).
     pub held: &'a [bool],
-    /// Rigid clusters to project after every iteration and hold on the colliders (`None`: their
-    /// members are corrected as fluid, and projected later in the step).
+    /// Rigid clusters to project after every iteration, those resting on a collider held as
+    /// walls ([`RigidStep`]; `None`: their members are corrected as fluid, and projected later
+    /// in the step).
     pub rigid: Option<RigidStep<'a>>,
     /// Iterations to run even when the mean is already within the tolerance: the mean hides a
     /// local compression that the last velocity change made.
@@ -297,6 +289,14 @@ pub struct RigidStep<'a> {
     pub friction: &'a [f32],
     /// The constant-density solve's pressure of each particle, Pa.
     pub pressure: &'a [f32],
+}
+
+impl RigidStep<'_> {
+    /// Whether particle `i` is a rigid member or has one among its neighbours ([`allowance`]).
+    fn touches(&self, fluid: FluidView<'_>, i: usize) -> bool {
+        let rigid = &self.clusters.rigid;
+        rigid[i] || fluid.neighbours.of(i).iter().any(|&j| rigid[j as usize])
+    }
 }
 
 /// The start-of-step state and the controls of one constant-density solve.
@@ -427,4 +427,3 @@ fn correct(pairs: Pairs<'_>, kappa: &[f32], wall_gain: &[f32], fixed: &[bool], d
         *v -= dt * push;
     });
 }
-

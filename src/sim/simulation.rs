@@ -938,9 +938,9 @@ impl Simulation {
     /// 5. rigid clusters pressed against a collider: non-penetration and Coulomb friction by
     ///    sequential impulses ([`super::rigid::RigidClusters::hold_on_colliders`]);
     /// 6. DFSPH with implicit viscosity: a divergence solve ([`dfsph::solve_divergence`], at least
-    ///    two iterations, projecting the rigid clusters after each and holding them on the
-    ///    colliders as in step 5) on the compression rate that steps 4 and 5 added to the one
-    ///    step 3 left, and on melt overlapping a rigid body ([`dfsph::DivergenceStep::allowances`]);
+    ///    two iterations, projecting the rigid clusters after each, those resting on a collider
+    ///    held as walls) on the compression rate that steps 4 and 5 added to the one step 3 left,
+    ///    and on melt pressed into a rigid body ([`dfsph::DivergenceStep::allowances`]);
     /// 7. x += dt v, and the containment safety net.
     ///
     /// Why the pressure comes first with implicit viscosity: in Bender & Koschier's order

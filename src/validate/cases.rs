@@ -290,7 +290,7 @@ impl Case {
             Case::H5MaxPrinciple => (1e-12, "round-off: the explicit step keeps dt Σ w ≤ 1"),
             Case::V1Poiseuille => (0.15, "held walls at rest act from the first wall layer, half a spacing outside the plate (first order), compared from t = 0.0225 s when u is 18 % of u_max"),
             Case::V2Couette => (0.15, "as V1: held walls, first order"),
-            Case::V2GnfCouette => (0.1, "held walls act from about half a spacing outside the plates, so the shear on the plate reads low by up to dx/L (measured 8.6 % and 6.9 % at 10 and 15 particles across, J = 10: first order)., 6.4 % at 20 across at every J (that spacing lost its profile under DFSPH while the viscous solve met the last step's pressure, withdrawn after it)"),
+            Case::V2GnfCouette => (0.1, "held walls act from about half a spacing outside the plates, so the shear on the plate reads low by up to dx/L (measured 8.6 % and 6.9 % at 10 and 15 particles across, J = 10: first order), 6.4 % at 20 across at every J (that spacing lost its profile under DFSPH while the viscous solve met the last step's pressure, withdrawn after it)"),
             Case::V4Bingham => (0.35, "first order: the held walls act from half a spacing outside the plates, and the strain rate is smoothed over a support radius at the plug edge, so at 10 particles across (2.5 spacings in each yielded layer) the plug runs slow: measured E2 0.29–0.30 at J ≥ 100 with DFSPH and WCSPH alike (centre line 0.71–0.73 of the plug speed), 0.15 and 0.10 at 15 and 20 across; the regularised GNF profile also differs from Bingham by O(1/J) near the plug edge"),
             Case::DiffusionRate => (0.03, "second order in k·dx: at 16 spacings per wavelength a consistent three-point difference gives 4 sin²(k dx/2)/(k dx)² = 0.987 (heat measured 0.987), and the strain operator's rotation term, from the corrected gradient, lags its Laplacian part (measured 1.025, 1.012, 1.006 at 16, 24, 32 spacings)"),
             Case::V2Rheometer => (1e-3, "the corrected gradient is exact for a linear field; f32 positions and velocities"),
@@ -1099,7 +1099,7 @@ fn huppert_current(case: Case, variant: Variant, level: usize, spacing: f64) -> 
         Metric::against("r_N⁸ slope over 2–6 s / 0.13591 g V³/ν", ratio, 1.0),
         Metric::against("the same with r_N = √(7⟨r²⟩/3), Huppert's profile's second moment", least_squares_slope(&moments) / rate, 1.0),
         Metric::against("r_N at 6 s, m (Huppert from t = 0)", front, (rate * 6.0).powf(0.125)),
-        Metric::against("particle volume / cylinder volume", volume / (std::f64::consts::PI * HUPPERT_RADIUS.powi(3)), 1.0),
+        Metric::against("volume the particles fill / cylinder volume", volume / (std::f64::consts::PI * HUPPERT_RADIUS.powi(3)), 1.0),
     ];
     Ok(run.result(variant.label(), level, spacing, ErrorNorms::scalar((ratio - 1.0).abs()), case.bound_for(variant), metrics))
 }
