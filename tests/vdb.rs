@@ -188,8 +188,8 @@ fn block_level_set_is_the_signed_distance_to_the_sampled_box() {
     // solid is that box and φ must be its signed distance. Over the faces, 1.5 spacings from the
     // edges (which the union of spheres and the filter round), within 2 voxels of the surface: the
     // union's bumps over the face lattice (0.29 spacing = 0.59 voxel from a sphere top to the hollow
-    // between four) are what the Gaussian pass leaves as the local error (measured 0.11 voxel),
-    // and the calibrated erosion makes the mean vanish (measured +0.008 voxel).
+    // between four) are what the Gaussian pass leaves as the local error (measured 0.071 voxel),
+    // and the calibrated erosion makes the mean vanish (measured +0.003 voxel).
     let tmp = TempDir::new("block-distance");
     let spacing = 0.01;
     run(
@@ -235,8 +235,8 @@ fn sphere_level_set_is_the_signed_distance_to_the_sphere() {
     // sphere of the same volume, N × spacing³: the sampled solid is the sphere cut into lattice
     // cubes, whose staircase stands up to about half a spacing (one voxel) off the sphere locally;
     // the union of spheres and the Gaussian pass round it off: within 2 voxels of the surface every
-    // voxel within half a voxel of the sphere's distance (measured 0.36), the mean within 0.1 voxel
-    // (measured −0.066: the lattice ball's volume sits a little outside N × spacing³).
+    // voxel within half a voxel of the sphere's distance (measured 0.38), the mean within 0.1 voxel
+    // (measured −0.089: the lattice ball's volume sits a little outside N × spacing³).
     let tmp = TempDir::new("sphere-distance");
     let spacing = 0.01;
     let n = run(

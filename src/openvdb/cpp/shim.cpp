@@ -154,6 +154,14 @@ void shift_band(openvdb::FloatGrid& grid, float shift) {
 // `erosion` (negative: outward). The erosion is a shift of the signed distance the passes leave,
 // exact while it is one, then LevelSetTracker::track (dilate by a voxel, renormalise, trim) once
 // per voxel moved, which restores the band on the side the surface moved away from.
+// Every pass and erosion step renormalises the band (LevelSetTracker::normalize, three iterations).
+// It uses the third-order upwind gradient, not the default HJ-WENO5: both read the nineteen-point
+// stencil, but with WENO5 the renormalisation took 73 % of a frame's instructions (callgrind, 100k
+// particles), and THIRD_BIAS halves the tracker's share (19.5e9 against 39.5e9 instructions over the
+// bench's three frames). The band stays as close to a distance (tests/vdb.rs, THIRD_BIAS against
+// WENO5): the block's |grad phi| mean 0.990 against 0.986, its faces within 0.071 voxel of the box's
+// distance against 0.109; the sphere's 0.990 against 0.991, within 0.38 voxel against 0.36. A
+// second-order scheme, or two iterations, put |grad phi| outside those tests' bounds.
 int vm_level_set_filter(vm_level_set* level_set, int operation, int width, int iterations, double erosion,
                         char* message, size_t message_length) {
     return guarded(message, message_length, [&] {
@@ -164,6 +172,7 @@ int vm_level_set_filter(vm_level_set* level_set, int operation, int width, int i
         }
         auto& grid = *level_set->surface;
         openvdb::tools::LevelSetFilter<openvdb::FloatGrid> filter(grid);
+        filter.setSpatialScheme(openvdb::math::THIRD_BIAS);
         for (int i = 0; i < iterations; ++i) {
             switch (operation) {
                 case VM_FILTER_MEAN: filter.mean(width); break;
