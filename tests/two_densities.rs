@@ -14,7 +14,7 @@ fn metric(result: &CaseResult, name: &str) -> f64 {
 }
 
 /// Wax (900 kg/m³) beside aluminium (2700 kg/m³), frozen, no gravity, 2 s: the gap between their
-/// faces changes by under 0.1 spacing (measured 6.2e-5 DFSPH, 2.8e-4 WCSPH), and heat crosses the face:
+/// faces changes by under 0.1 spacing (measured 0 DFSPH, 2.8e-4 WCSPH), and heat crosses the face:
 /// the aluminium face layer ends within 2 % of the temperature difference of the contact temperature
 /// (measured 21.62 °C against 21.96 °C; the aluminium warms as a whole, its diffusion length at 2 s is
 /// 14 mm). The wax face layer, half a spacing from the face with a diffusion length of 0.44 mm, is
