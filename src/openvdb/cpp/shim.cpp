@@ -160,8 +160,10 @@ void shift_band(openvdb::FloatGrid& grid, float shift) {
 // particles), and THIRD_BIAS halves the tracker's share (19.5e9 against 39.5e9 instructions over the
 // bench's three frames). The band stays as close to a distance (tests/vdb.rs, THIRD_BIAS against
 // WENO5): the block's |grad phi| mean 0.990 against 0.986, its faces within 0.071 voxel of the box's
-// distance against 0.109; the sphere's 0.990 against 0.991, within 0.38 voxel against 0.36. A
-// second-order scheme, or two iterations, put |grad phi| outside those tests' bounds.
+// distance against 0.109; the sphere's 0.990 against 0.991, within 0.38 voxel against 0.36. The
+// second-order scheme with three iterations costs as much (20.0e9) and reads the faces within 0.151
+// voxel; a first-order scheme, or two iterations of any, put the block's |grad phi| outside its test's
+// bound or within 1.5 % of it.
 int vm_level_set_filter(vm_level_set* level_set, int operation, int width, int iterations, double erosion,
                         char* message, size_t message_length) {
     return guarded(message, message_length, [&] {
