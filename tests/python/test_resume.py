@@ -47,7 +47,13 @@ def test_a_killed_run_resumes_to_byte_identical_outputs(viscomelt_bin: Path, uni
     seed = random.randrange(1 << 30)
     rng = random.Random(seed)
     after = rng.choice(range(CHECKPOINT_EVERY, FRAMES, CHECKPOINT_EVERY))
-    delay = rng.uniform(0.0, 0.4)
+    # The kill lands at a random moment in the first three quarters of what is left of the run: how long
+    # the uninterrupted run took from frame `after`'s level set to its last checkpoint (a quarter of a
+    # second for the last three frames here), so a faster machine cannot finish the run first.
+    remaining = (uninterrupted / "melt.checkpoints" / f"melt.{FRAMES:04d}.ckpt").stat().st_mtime - (
+        uninterrupted / f"surface.{after:04d}.vdb"
+    ).stat().st_mtime
+    delay = rng.uniform(0.0, 0.75 * remaining)
     out = tmp_path / "out"
     checkpoint = out / "melt.checkpoints" / f"melt.{after:04d}.ckpt"
     seen: list[float] = []
@@ -61,7 +67,7 @@ def test_a_killed_run_resumes_to_byte_identical_outputs(viscomelt_bin: Path, uni
     newest = max(int(p.stem.split(".")[1]) for p in (out / "melt.checkpoints").glob("*.ckpt"))
     resumed = run_cli(viscomelt_bin, "run", SCENE, "--out", out, "--resume", "--json")
     summary = json.loads(resumed.stdout.splitlines()[-1])["summary"]
-    context = f"seed {seed}: killed {delay:.2f} s after the checkpoint of frame {after}"
+    context = f"seed {seed}: killed {delay:.3f} s after the checkpoint of frame {after}"
     assert summary["resumed_from"] == newest, context
     assert any(f"resumed after frame {newest}" in note for note in summary["notes"]), context
     assert_same_outputs(uninterrupted, out)
