@@ -19,6 +19,9 @@ fn metric(result: &CaseResult, name: &str) -> f64 {
 /// (measured 21.62 °C against 21.96 °C; the aluminium warms as a whole, its diffusion length at 2 s is
 /// 14 mm). The wax face layer, half a spacing from the face with a diffusion length of 0.44 mm, is
 /// printed against semi-infinite conduction (measured 61.9 °C against 55.7 °C), not asserted.
+/// Linear momentum holds to 1e-6 of the largest Σ m|v| (the bound; measured 0 DFSPH,
+/// 1.2e-8 WCSPH, which lost 9e-5 to the round-off of the pressure pairs inside each body and to
+/// rounding every member's velocity the same way before both were removed).
 #[test]
 fn wax_and_aluminium_stay_in_contact_and_conduct() {
     for variant in [Variant::DFSPH_IMPLICIT, Variant::WCSPH_IMPLICIT] {
@@ -28,6 +31,8 @@ fn wax_and_aluminium_stay_in_contact_and_conduct() {
             let face = metric(&r, "aluminium face layer T at 2 s, °C");
             let contact = r.metrics.iter().find(|m| m.name.starts_with("aluminium")).and_then(|m| m.reference).unwrap();
             assert!((face - contact).abs() <= 0.02 * (80.0 - 20.0), "{}: aluminium face {face:.3} °C, contact {contact:.3} °C", r.series);
+            let momentum = metric(&r, "max |Σ m v| / max Σ m |v|");
+            assert!(momentum <= 1e-6, "{}: momentum {momentum:.3e} of max Σ m|v| > 1e-6", r.series);
         }
     }
 }

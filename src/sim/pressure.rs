@@ -3,6 +3,7 @@
 use glam::Vec3;
 use rayon::prelude::*;
 
+use super::rigid::NOT_RIGID;
 use super::view::{BoundaryView, FluidView};
 
 /// Exponent of the Tait equation (Monaghan 1994; Becker & Teschner 2007).
@@ -33,16 +34,22 @@ pub fn tait_pressure(density: &[f32], rest_density: &[f32], sound_speed: f32, pr
 /// term only (the same form the DFSPH solves use), so the bottom fluid layer of a resting column
 /// reports about twice the hydrostatic pressure (see the V10 test). Pairwise antisymmetric
 /// between fluid particles, so it conserves linear and angular momentum.
+///
+/// `body` is each particle's rigid cluster ([`super::rigid::RigidClusters::body`]; empty without the rigid
+/// limit): pairs inside one body are skipped. Their forces cancel in the body's momentum, but in
+/// f32 only to the round-off of forces far larger than their sum: two frozen blocks at rest in
+/// contact (WCSPH) lost 9e-5 of Σ m|v| in 2 s to that round-off, 1e-8 without those pairs.
 #[inline]
-pub fn pressure_acceleration(i: usize, fluid: FluidView<'_>, boundary: BoundaryView<'_>, density: &[f32], pressure: &[f32]) -> Vec3 {
+pub fn pressure_acceleration(i: usize, fluid: FluidView<'_>, boundary: BoundaryView<'_>, density: &[f32], pressure: &[f32], body: &[u32]) -> Vec3 {
     let kernel = fluid.kernel;
     let xi = fluid.position[i];
     let pi = pressure[i] / (density[i] * density[i]);
+    let own_body = body.get(i).copied().unwrap_or(NOT_RIGID);
     let mut acceleration = Vec3::ZERO;
     for &j in fluid.neighbours.of(i) {
         let j = j as usize;
         let pj = pressure[j] / (density[j] * density[j]);
-        if pi == 0.0 && pj == 0.0 {
+        if (pi == 0.0 && pj == 0.0) || (own_body != NOT_RIGID && body[j] == own_body) {
             continue;
         }
         let offset = fluid.offset(xi, j);

@@ -37,7 +37,8 @@ pub const MIN_RIGID_JUMP: f64 = 1.0e4;
 /// viscous cost negligible.
 pub const MIN_CLUSTER_SIZE: usize = 8;
 
-const NOT_RIGID: u32 = u32::MAX;
+/// The cluster of a particle that is not rigid ([`RigidClusters::body`]).
+pub const NOT_RIGID: u32 = u32::MAX;
 
 /// Inputs of the frozen test for one step.
 #[derive(Clone, Copy)]
@@ -109,6 +110,11 @@ impl RigidClusters {
     /// Number of rigid clusters.
     pub fn cluster_count(&self) -> usize {
         self.starts.len().saturating_sub(1)
+    }
+
+    /// The cluster of each particle ([`NOT_RIGID`] for fluid ones; empty when the limit is off).
+    pub fn body(&self) -> &[u32] {
+        &self.cluster
     }
 
     /// Number of particles that move rigidly.
@@ -223,7 +229,7 @@ impl RigidClusters {
             .into_par_iter()
             .map(|c| ClusterMotion::of(self.members_of(c), position, mass, velocity))
             .collect();
-        self.set_velocities(&motions, position, velocity);
+        self.set_velocities(&motions, position, mass, velocity);
     }
 
     /// The members' velocities back to the rigid motion of their start-of-step velocities
@@ -288,7 +294,7 @@ impl RigidClusters {
                 motion
             })
             .collect();
-        self.set_velocities(&motions, fluid.position, velocity);
+        self.set_velocities(&motions, fluid.position, fluid.mass, velocity);
     }
 
     /// Marks in `resting` the members of every cluster pressed against a collider, that is with
@@ -329,14 +335,17 @@ impl RigidClusters {
                 (motion, DQuat::from_scaled_axis(motion.spin * dt))
             })
             .collect();
+        // Velocities first, from the arms before the move, then the positions.
+        let arm = |x: Vec3, (motion, rotation): &(ClusterMotion, DQuat)| *rotation * (x.as_dvec3() - motion.centre);
+        self.round_member_velocities(mass, velocity, |i, c| {
+            let body = &moves[c as usize];
+            body.0.linear + body.0.spin.cross(arm(position[i], body))
+        });
         let cluster = &self.cluster;
-        position.par_iter_mut().zip(velocity.par_iter_mut()).enumerate().for_each(|(i, (x, v))| {
-            let c = cluster[i];
-            if c != NOT_RIGID {
-                let (motion, rotation) = &moves[c as usize];
-                let arm = *rotation * (x.as_dvec3() - motion.centre);
-                *x = (motion.centre + motion.linear * dt + arm).as_vec3();
-                *v = (motion.linear + motion.spin.cross(arm)).as_vec3();
+        position.par_iter_mut().enumerate().for_each(|(i, x)| {
+            if cluster[i] != NOT_RIGID {
+                let body = &moves[cluster[i] as usize];
+                *x = (body.0.centre + body.0.linear * dt + arm(*x, body)).as_vec3();
             }
         });
     }
@@ -346,17 +355,49 @@ impl RigidClusters {
     }
 
     /// vᵢ = V + ω × (xᵢ − X) for every member of every cluster.
-    fn set_velocities(&self, motions: &[ClusterMotion], position: &[Vec3], velocity: &mut [Vec3]) {
+    fn set_velocities(&self, motions: &[ClusterMotion], position: &[Vec3], mass: &[f32], velocity: &mut [Vec3]) {
+        self.round_member_velocities(mass, velocity, |i, c| {
+            let motion = &motions[c as usize];
+            motion.linear + motion.spin.cross(position[i].as_dvec3() - motion.centre)
+        });
+    }
+
+    /// Writes `rigid_velocity(i, cluster)` (f64) into the f32 velocity of every member, carrying
+    /// each rounding error as momentum to the cluster's next member in index order (error
+    /// diffusion). Rounded one by one, the members of a body, which share nearly the same velocity,
+    /// round the same way: the body gained up to half an ulp of its velocity per projection, and a
+    /// body coasting at 1e-7 m/s lost 1e-4 of its momentum in 5,000 steps. Carried, each run of
+    /// [`ROUNDING_RUN`] particles leaves at most one member's half ulp. The runs are fixed ranges of
+    /// the particle index, so the result does not depend on the thread count.
+    fn round_member_velocities(&self, mass: &[f32], velocity: &mut [Vec3], rigid_velocity: impl Fn(usize, u32) -> DVec3 + Sync) {
         let cluster = &self.cluster;
-        velocity.par_iter_mut().enumerate().for_each(|(i, v)| {
-            let c = cluster[i];
-            if c != NOT_RIGID {
-                let motion = &motions[c as usize];
-                *v = (motion.linear + motion.spin.cross(position[i].as_dvec3() - motion.centre)).as_vec3();
+        velocity.par_chunks_mut(ROUNDING_RUN).enumerate().for_each(|(run, velocities)| {
+            // The clusters met in this run and the momentum each still owes, kg·m/s.
+            let mut carried: Vec<(u32, DVec3)> = Vec::new();
+            for (k, v) in velocities.iter_mut().enumerate() {
+                let i = run * ROUNDING_RUN + k;
+                let c = cluster[i];
+                if c == NOT_RIGID {
+                    continue;
+                }
+                let slot = match carried.iter().position(|(owner, _)| *owner == c) {
+                    Some(slot) => slot,
+                    None => {
+                        carried.push((c, DVec3::ZERO));
+                        carried.len() - 1
+                    }
+                };
+                let m = f64::from(mass[i]);
+                let wanted = rigid_velocity(i, c) + carried[slot].1 / m;
+                *v = wanted.as_vec3();
+                carried[slot].1 = m * (wanted - v.as_dvec3());
             }
         });
     }
 }
+
+/// Particles per run of [`RigidClusters::round_member_velocities`].
+const ROUNDING_RUN: usize = 4096;
 
 /// The rigid motion of one cluster with its momentum.
 #[derive(Debug, Clone, Copy)]

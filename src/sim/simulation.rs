@@ -830,7 +830,7 @@ impl Simulation {
                     (*viscous, weight) = if settings.viscous { viscosity::viscous_acceleration(i, fluid, walls, terms, velocity) } else { (Vec3::ZERO, 0.0) };
                     *a = gravity;
                     if wcsph {
-                        *a += pressure::pressure_acceleration(i, fluid, walls, density, pressure_field);
+                        *a += pressure::pressure_acceleration(i, fluid, walls, density, pressure_field, scratch.rigid.body());
                     }
                     (a.length(), (*a + *viscous).length(), weight)
                 })
