@@ -1,8 +1,9 @@
-//! Builds the one-file C++ shim against the system OpenVDB (Debian: libopenvdb-dev, libboost-dev).
+//! Builds the C++ shim (shim.cpp with its band.h, and read.cpp) against the system OpenVDB (Debian: libopenvdb-dev, libboost-dev).
 //! OpenVDB ships no pkg-config file, so the libraries are named directly.
 
 fn main() {
     println!("cargo:rerun-if-changed=cpp/shim.cpp");
+    println!("cargo:rerun-if-changed=cpp/band.h");
     println!("cargo:rerun-if-changed=cpp/read.cpp");
     cc::Build::new()
         .cpp(true)

@@ -13,6 +13,8 @@
 #include <openvdb/tools/VolumeToMesh.h>
 #include <openvdb/tree/LeafManager.h>
 
+#include "band.h"
+
 #include <algorithm>
 #include <cerrno>
 #include <cmath>
@@ -152,8 +154,8 @@ void shift_band(openvdb::FloatGrid& grid, float shift) {
 
 // `iterations` passes of a LevelSetFilter operation, then an erosion: the surface moves inward by
 // `erosion` (negative: outward). The erosion is a shift of the signed distance the passes leave,
-// exact while it is one, then LevelSetTracker::track (dilate by a voxel, renormalise, trim) once
-// per voxel moved, which restores the band on the side the surface moved away from.
+// exact while it is one, then a track (dilate by a voxel, renormalise, trim) once per voxel moved,
+// which restores the band on the side the surface moved away from.
 // Every pass and erosion step renormalises the band (LevelSetTracker::normalize, three iterations).
 // It uses the third-order upwind gradient, not the default HJ-WENO5: both read the nineteen-point
 // stencil, but with WENO5 the renormalisation took 73 % of a frame's instructions (callgrind, 100k
@@ -164,6 +166,10 @@ void shift_band(openvdb::FloatGrid& grid, float shift) {
 // second-order scheme with three iterations costs as much (20.0e9) and reads the faces within 0.151
 // voxel; a first-order scheme, or two iterations of any, put the block's |grad phi| outside its test's
 // bound or within 1.5 % of it.
+// The mean and Gaussian passes and every track run band.h's leaf-local loops, which leave the band
+// bit for bit as LevelSetFilter does (the same files) on 2.5 times fewer instructions in all
+// (callgrind, `bench --only levelset_100k`: 17.1e9 against 43.5e9; the renormalisation 5.7e9
+// against 29.0e9). The median, mean-curvature and Laplacian flows stay OpenVDB's.
 int vm_level_set_filter(vm_level_set* level_set, int operation, int width, int iterations, double erosion,
                         char* message, size_t message_length) {
     return guarded(message, message_length, [&] {
@@ -177,8 +183,10 @@ int vm_level_set_filter(vm_level_set* level_set, int operation, int width, int i
         filter.setSpatialScheme(openvdb::math::THIRD_BIAS);
         for (int i = 0; i < iterations; ++i) {
             switch (operation) {
-                case VM_FILTER_MEAN: filter.mean(width); break;
-                case VM_FILTER_GAUSSIAN: filter.gaussian(width); break;
+                // The leaf-local passes read REACH voxels across a leaf face; wider boxes take
+                // OpenVDB's own.
+                case VM_FILTER_MEAN: width <= band::REACH ? band::mean(filter, grid, width) : filter.mean(width); break;
+                case VM_FILTER_GAUSSIAN: width <= band::REACH ? band::gaussian(filter, grid, width) : filter.gaussian(width); break;
                 case VM_FILTER_MEDIAN: filter.median(width); break;
                 case VM_FILTER_MEAN_CURVATURE: filter.meanCurvature(); break;
                 case VM_FILTER_LAPLACIAN: filter.laplacian(); break;
@@ -187,7 +195,7 @@ int vm_level_set_filter(vm_level_set* level_set, int operation, int width, int i
         if (erosion != 0.0) {
             shift_band(grid, static_cast<float>(erosion));
             const int tracks = std::max(1, static_cast<int>(std::ceil(std::abs(erosion) / grid.voxelSize()[0])));
-            for (int i = 0; i < tracks; ++i) filter.track();
+            for (int i = 0; i < tracks; ++i) band::track(filter, grid);
         }
         return VM_OK;
     });
