@@ -291,20 +291,27 @@ pub fn rasterise_temperature(
         .par_iter()
         .map(|ijk| {
             let x = Vec3::new(ijk[0] as f32, ijk[1] as f32, ijk[2] as f32) * voxel_size;
+            // Cells are one support radius wide: every particle within it lies in the next cells.
             let (mut weighted, mut weight) = (0.0f64, 0.0f64);
-            let mut nearest = (f32::INFINITY, background);
-            grid.for_each_near(x, 2, |i| {
+            grid.for_each_near(x, 1, |i| {
                 let d2 = positions[i].distance_squared(x);
-                if d2 < nearest.0 {
-                    nearest = (d2, temperatures[i]);
-                }
                 if d2 < r2 {
                     let w = f64::from(1.0 - d2 / r2).powi(3);
                     weighted += w * f64::from(temperatures[i]);
                     weight += w;
                 }
             });
-            if weight > 0.0 { (weighted / weight) as f32 } else { nearest.1 }
+            if weight > 0.0 {
+                return (weighted / weight) as f32;
+            }
+            let mut nearest = (f32::INFINITY, background);
+            grid.for_each_near(x, 2, |i| {
+                let d2 = positions[i].distance_squared(x);
+                if d2 < nearest.0 {
+                    nearest = (d2, temperatures[i]);
+                }
+            });
+            nearest.1
         })
         .collect();
     (values, background)
