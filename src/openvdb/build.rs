@@ -1,4 +1,5 @@
-//! Builds the C++ shim (shim.cpp with its band.h, and read.cpp) against the system OpenVDB (Debian: libopenvdb-dev, libboost-dev).
+//! Builds the C++ shim (shim.cpp with its band.h, and read.cpp) against the system OpenVDB
+//! (Debian: libopenvdb-dev, libboost-dev).
 //! OpenVDB ships no pkg-config file, so the libraries are named directly.
 
 fn main() {

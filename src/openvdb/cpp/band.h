@@ -2,9 +2,9 @@
 // and LevelSetTracker's renormalisation (THIRD_BIAS, TVD_RK1) with OpenVDB's own arithmetic (its
 // difference operators and Godunov norm, in its order), so the band comes out bit for bit as
 // OpenVDB's filter leaves it. What differs is the access: OpenVDB reads each voxel's nineteen-point
-// stencil through a ValueAccessor, one tree lookup per point; here each leaf looks up its six face
-// neighbours once and reads their buffers directly (the stencils are axis-aligned and reach three
-// voxels, less than a leaf).
+// stencil through a ValueAccessor, one tree lookup per point; here each leaf looks up its face
+// neighbours once and copies their nearest layers beside its own values (the stencils are
+// axis-aligned and reach three voxels, less than a leaf).
 #pragma once
 
 #include <algorithm>
@@ -128,7 +128,12 @@ inline void normalize(Tree& tree, Leaves& leaves, float voxel, int count) {
 
 // LevelSetTracker::track with the normalisation above: dilate the band by a voxel, renormalise
 // (three steps, the tracker's default), trim and prune.
+// A tracker set to another scheme than the one normalize() implements tracks with OpenVDB's own.
 inline void track(openvdb::tools::LevelSetTracker<openvdb::FloatGrid>& tracker, openvdb::FloatGrid& grid) {
+    if (tracker.getSpatialScheme() != openvdb::math::THIRD_BIAS || tracker.getTemporalScheme() != openvdb::math::TVD_RK1) {
+        tracker.track();
+        return;
+    }
     openvdb::tools::dilateActiveValues(tracker.leafs(), 1, openvdb::tools::NN_FACE, openvdb::tools::IGNORE_TILES);
     normalize(grid.tree(), tracker.leafs(), float(grid.voxelSize()[0]), tracker.getNormCount());
     tracker.prune();
@@ -141,10 +146,6 @@ inline void box(openvdb::tools::LevelSetTracker<openvdb::FloatGrid>& tracker, op
     width = std::max(1, width);
     for (int axis : {0, 2, 1}) box_pass(grid.tree(), tracker.leafs(), axis, width);
     track(tracker, grid);
-}
-
-inline void mean(openvdb::tools::LevelSetTracker<openvdb::FloatGrid>& tracker, openvdb::FloatGrid& grid, int width) {
-    box(tracker, grid, width);
 }
 
 inline void gaussian(openvdb::tools::LevelSetTracker<openvdb::FloatGrid>& tracker, openvdb::FloatGrid& grid, int width) {

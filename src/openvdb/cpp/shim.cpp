@@ -185,7 +185,7 @@ int vm_level_set_filter(vm_level_set* level_set, int operation, int width, int i
             switch (operation) {
                 // The leaf-local passes read REACH voxels across a leaf face; wider boxes take
                 // OpenVDB's own.
-                case VM_FILTER_MEAN: width <= band::REACH ? band::mean(filter, grid, width) : filter.mean(width); break;
+                case VM_FILTER_MEAN: width <= band::REACH ? band::box(filter, grid, width) : filter.mean(width); break;
                 case VM_FILTER_GAUSSIAN: width <= band::REACH ? band::gaussian(filter, grid, width) : filter.gaussian(width); break;
                 case VM_FILTER_MEDIAN: filter.median(width); break;
                 case VM_FILTER_MEAN_CURVATURE: filter.meanCurvature(); break;
