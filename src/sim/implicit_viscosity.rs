@@ -44,6 +44,17 @@ impl ViscositySolverScratch {
     pub const BYTES_PER_PAIR: usize = size_of::<f32>();
     /// Bytes per fluid–boundary pair: the wall weight.
     pub const BYTES_PER_WALL_PAIR: usize = size_of::<f32>();
+
+    /// Computes the step's pair weights ([`pair_weights`]) for the explicit viscous force
+    /// ([`viscosity::viscous_acceleration_weighted`]) and for [`solve`], which reads them.
+    pub fn compute_weights(&mut self, fluid: FluidView<'_>, boundary: BoundaryView<'_>, terms: ViscousTerms<'_>) {
+        pair_weights(fluid, boundary, terms, &mut self.pair_weight, &mut self.boundary_weight);
+    }
+
+    /// The weights of the last [`Self::compute_weights`]: the fluid pairs', the collider pairs'.
+    pub fn weights(&self) -> (&[f32], &[f32]) {
+        (&self.pair_weight, &self.boundary_weight)
+    }
 }
 
 /// The outcome of one solve.
@@ -213,7 +224,9 @@ pub struct SolveControl {
 /// rows only (their residual, search direction and product are held at zero).
 ///
 /// Reads the fluid and boundary views, `terms` (η lagged), `rhs` (v* = v + dt · other
-/// accelerations); writes `velocity`.
+/// accelerations) and the pair weights in `scratch`, which
+/// [`ViscositySolverScratch::compute_weights`] computed for these views and terms; writes
+/// `velocity`.
 pub fn solve(
     fluid: FluidView<'_>,
     boundary: BoundaryView<'_>,
@@ -229,7 +242,7 @@ pub fn solve(
     for v in [&mut *residual, &mut *direction, &mut *preconditioned, &mut *product] {
         v.resize(n, Vec3::ZERO);
     }
-    pair_weights(fluid, boundary, terms, pair_weight, boundary_weight);
+    debug_assert!(pair_weight.len() == fluid.neighbours.indices.len() && boundary_weight.len() == boundary.neighbours.indices.len());
     shift_rhs(fluid, terms, pair_weight, dt, rhs, shifted_rhs);
     let rhs = shifted_rhs.as_slice();
     let weights = (pair_weight.as_slice(), boundary_weight.as_slice());

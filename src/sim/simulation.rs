@@ -792,9 +792,11 @@ impl Simulation {
 
     /// Stage 7: the explicit accelerations — gravity, the WCSPH pressure force (Tait equation of
     /// state, [`pressure`]) and the viscous force at the current velocities
-    /// ([`viscosity::viscous_acceleration`]) — and the step limits they set. Returns whether
-    /// the viscosity is integrated implicitly this step; if not, the viscous force is added to
-    /// the acceleration.
+    /// ([`viscosity::viscous_acceleration`]) — and the step limits they set. Where the viscosity
+    /// may be integrated implicitly, the viscous pair weights are computed first into the
+    /// solver's scratch, and the explicit force and the implicit solve both read them. Returns
+    /// whether the viscosity is integrated implicitly this step; if not, the viscous force is
+    /// added to the acceleration.
     fn compute_forces(&mut self, limits: &mut StepLimits) -> bool {
         let (fluid, walls) = views(&self.particles.position, &self.particles.mass, &self.rest_density, &self.neighbourhood, &self.boundary, &self.settings.kernel, &self.settings.periodicity);
         let (settings, scratch, velocity) = (&self.settings, &mut self.scratch, &self.particles.velocity);
@@ -815,11 +817,18 @@ impl Simulation {
             lattice_response: settings.lattice_response,
             rigid: &scratch.rigid.rigid,
         };
+        // Where the implicit solve may run, its pair weights are computed here, once, and the
+        // explicit force (which decides between the two) reads them.
+        let stored_weights = settings.viscous && settings.viscosity != ViscositySolver::Explicit;
         let (max_acceleration, max_total_acceleration, max_weight) = Self::timed(times, Stage::Forces, || {
+            if stored_weights {
+                scratch.viscosity_solver.compute_weights(fluid, walls, terms);
+            }
             scratch.acceleration.resize(fluid.len(), Vec3::ZERO);
             scratch.explicit_viscous.resize(fluid.len(), Vec3::ZERO);
             let gravity = settings.gravity;
             let (density, pressure_field) = (&scratch.density, &scratch.pressure);
+            let weights = scratch.viscosity_solver.weights();
             scratch
                 .acceleration
                 .par_iter_mut()
@@ -827,7 +836,13 @@ impl Simulation {
                 .enumerate()
                 .map(|(i, (a, viscous))| {
                     let weight;
-                    (*viscous, weight) = if settings.viscous { viscosity::viscous_acceleration(i, fluid, walls, terms, velocity) } else { (Vec3::ZERO, 0.0) };
+                    (*viscous, weight) = if stored_weights {
+                        viscosity::viscous_acceleration_weighted(i, fluid, walls, terms, velocity, weights)
+                    } else if settings.viscous {
+                        viscosity::viscous_acceleration(i, fluid, walls, terms, velocity)
+                    } else {
+                        (Vec3::ZERO, 0.0)
+                    };
                     *a = gravity;
                     if wcsph {
                         *a += pressure::pressure_acceleration(i, fluid, walls, density, pressure_field, scratch.rigid.body());

@@ -231,20 +231,59 @@ pub fn viscous_acceleration(
     velocity: &[Vec3],
 ) -> (Vec3, f32) {
     let kernel = fluid.kernel;
+    let eta_i = terms.viscosity[i];
+    let pair = |_: usize, j: usize, offset: Vec3| {
+        terms.pair_weight(kernel, i, offset, fluid.mass[j] / terms.density[j], pair_mean(eta_i, terms.viscosity[j]))
+    };
+    let wall = |_: usize, b: usize, offset: Vec3| {
+        terms.wall_weight(kernel, i, offset, boundary.volume[b], terms.friction[boundary.collider[b] as usize])
+    };
+    viscous_sum(i, fluid, boundary, terms, velocity, pair, wall)
+}
+
+/// [`viscous_acceleration`] with the pair weights already computed for this step
+/// ([`super::implicit_viscosity::ViscositySolverScratch::compute_weights`], aligned with the fluid and
+/// boundary neighbour lists): the same values, each pair's kernel derivative and square root
+/// taken once per step for both the explicit force and the implicit solve.
+#[inline]
+pub fn viscous_acceleration_weighted(
+    i: usize,
+    fluid: FluidView<'_>,
+    boundary: BoundaryView<'_>,
+    terms: ViscousTerms<'_>,
+    velocity: &[Vec3],
+    weights: (&[f32], &[f32]),
+) -> (Vec3, f32) {
+    let (fluid_start, wall_start) = (fluid.neighbours.offsets[i] as usize, boundary.neighbours.offsets[i] as usize);
+    let pair = |k: usize, _: usize, _: Vec3| weights.0[fluid_start + k];
+    let wall = |k: usize, _: usize, _: Vec3| weights.1[wall_start + k];
+    viscous_sum(i, fluid, boundary, terms, velocity, pair, wall)
+}
+
+/// The sum of [`viscous_acceleration`] with the weight of the k-th fluid neighbour j at `offset`
+/// given by `pair(k, j, offset)` and of the k-th collider particle b by `wall(k, b, offset)`.
+#[inline]
+fn viscous_sum(
+    i: usize,
+    fluid: FluidView<'_>,
+    boundary: BoundaryView<'_>,
+    terms: ViscousTerms<'_>,
+    velocity: &[Vec3],
+    pair: impl Fn(usize, usize, Vec3) -> f32,
+    wall: impl Fn(usize, usize, Vec3) -> f32,
+) -> (Vec3, f32) {
     let xi = fluid.position[i];
     let vi = velocity[i];
-    let eta_i = terms.viscosity[i];
     let spin_i = terms.rotation_of(i);
     let mut acceleration = Vec3::ZERO;
     let mut weight = 0.0f32;
-    for &j in fluid.neighbours.of(i) {
+    for (k, &j) in fluid.neighbours.of(i).iter().enumerate() {
         let j = j as usize;
         if terms.both_rigid(i, j) {
             continue;
         }
         let offset = fluid.offset(xi, j);
-        let eta = pair_mean(eta_i, terms.viscosity[j]);
-        let w = terms.pair_weight(kernel, i, offset, fluid.mass[j] / terms.density[j], eta);
+        let w = pair(k, j, offset);
         acceleration += match terms.operator {
             ViscousOperator::Strain => w * (velocity[j] - vi + (0.5 * (spin_i + terms.rotation_of(j))).cross(offset)),
             ViscousOperator::Weiler => w * (vi - velocity[j]).dot(offset) * offset,
@@ -253,10 +292,10 @@ pub fn viscous_acceleration(
     }
     // A rigid body meets the colliders as a body ([`super::rigid::RigidClusters::hold_on_colliders`]).
     let walls = if terms.is_rigid(i) { &[][..] } else { boundary.neighbours.of(i) };
-    for &b in walls {
+    for (k, &b) in walls.iter().enumerate() {
         let b = b as usize;
         let offset = fluid.wall_offset(xi, boundary.position[b]);
-        let w = terms.wall_weight(kernel, i, offset, boundary.volume[b], terms.friction[boundary.collider[b] as usize]);
+        let w = wall(k, b, offset);
         if w == 0.0 {
             continue;
         }
