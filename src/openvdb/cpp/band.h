@@ -1,7 +1,8 @@
 // The level-set filter's hot loops over the narrow band, leaf by leaf: LevelSetFilter's box passes
-// and LevelSetTracker's renormalisation (THIRD_BIAS, TVD_RK1) with OpenVDB's own arithmetic (its
-// difference operators and Godunov norm, in its order), so the band comes out bit for bit as
-// OpenVDB's filter leaves it. What differs is the access: OpenVDB reads each voxel's nineteen-point
+// and LevelSetTracker's renormalisation (THIRD_BIAS, TVD_RK1) with OpenVDB's arithmetic (its Godunov
+// norm and its order of operations; its third-order differences with the two divisions as products,
+// see `ahead`), so the box passes are bit for bit OpenVDB's and the renormalised band within a few
+// float ulps of it. What differs is the access: OpenVDB reads each voxel's nineteen-point
 // stencil through a ValueAccessor, one tree lookup per point; here each leaf looks up its face
 // neighbours once and copies their nearest layers beside its own values (the stencils are
 // axis-aligned and reach three voxels, less than a leaf).
@@ -94,11 +95,22 @@ inline void box_pass(Tree& tree, Leaves& leaves, int axis, int width) {
     leaves.swapLeafBuffer(1);
 }
 
+// OpenVDB's third-order one-sided differences (D1<FD_3RD>, D1<BD_3RD>: p3/3 − 1.5 p2 + 3 p1 − 11 p0/6,
+// in double, rounded to float) with the two divisions as products with the reciprocals: twelve
+// divisions per voxel and renormalisation step, each several times a product's cost (the filter's
+// CPU time 10 % lower, interleaved runs of `bench --only levelset_100k`). Each difference is within
+// a double ulp or two of OpenVDB's; through the renormalisation steps the band moves off OpenVDB's
+// by float round-off: over tests/data/vdb_melt.toml's 8 frames (5 mm voxels) 21 % of the active
+// voxels differ, by at most 2.8e-9 m (6e-7 of a voxel).
+inline float ahead(float p3, float p2, float p1, float p0) {
+    return static_cast<float>(p3 * (1.0 / 3.0) - 1.5 * p2 + 3.0 * p1 - p0 * (11.0 / 6.0));
+}
+
+inline float behind(float m3, float m2, float m1, float m0) { return -ahead(m3, m2, m1, m0); }
+
 // `count` Euler steps of the reinitialisation equation (LevelSetTracker's Normalizer, THIRD_BIAS,
 // TVD_RK1: dt = 0.3 voxel).
 inline void normalize(Tree& tree, Leaves& leaves, float voxel, int count) {
-    using D1P = openvdb::math::D1<openvdb::math::FD_3RD>;
-    using D1M = openvdb::math::D1<openvdb::math::BD_3RD>;
     const float dt = voxel * 0.3f, inverse = 1.0f / voxel;
     leaves.rebuildAuxBuffers(1);
     for (int pass = 0; pass < count; ++pass) {
@@ -109,12 +121,12 @@ inline void normalize(Tree& tree, Leaves& leaves, float voxel, int count) {
                 int x, y, z;
                 coords(it.pos(), x, y, z);
                 const float phi0 = s.at(x, y, z);
-                const openvdb::Vec3f up(D1P::difference(s.at(x + 3, y, z), s.at(x + 2, y, z), s.at(x + 1, y, z), phi0),
-                                        D1P::difference(s.at(x, y + 3, z), s.at(x, y + 2, z), s.at(x, y + 1, z), phi0),
-                                        D1P::difference(s.at(x, y, z + 3), s.at(x, y, z + 2), s.at(x, y, z + 1), phi0));
-                const openvdb::Vec3f down(D1M::difference(s.at(x - 3, y, z), s.at(x - 2, y, z), s.at(x - 1, y, z), phi0),
-                                          D1M::difference(s.at(x, y - 3, z), s.at(x, y - 2, z), s.at(x, y - 1, z), phi0),
-                                          D1M::difference(s.at(x, y, z - 3), s.at(x, y, z - 2), s.at(x, y, z - 1), phi0));
+                const openvdb::Vec3f up(ahead(s.at(x + 3, y, z), s.at(x + 2, y, z), s.at(x + 1, y, z), phi0),
+                                        ahead(s.at(x, y + 3, z), s.at(x, y + 2, z), s.at(x, y + 1, z), phi0),
+                                        ahead(s.at(x, y, z + 3), s.at(x, y, z + 2), s.at(x, y, z + 1), phi0));
+                const openvdb::Vec3f down(behind(s.at(x - 3, y, z), s.at(x - 2, y, z), s.at(x - 1, y, z), phi0),
+                                          behind(s.at(x, y - 3, z), s.at(x, y - 2, z), s.at(x, y - 1, z), phi0),
+                                          behind(s.at(x, y, z - 3), s.at(x, y, z - 2), s.at(x, y, z - 1), phi0));
                 const float norm = openvdb::math::GodunovsNormSqrd(phi0 > 0, down, up);
                 float v = phi0 / (openvdb::math::Sqrt(openvdb::math::Pow2(phi0) + norm) + openvdb::math::Tolerance<float>::value());
                 v = phi0 - dt * v * (openvdb::math::Sqrt(norm) * inverse - 1.0f);

@@ -167,7 +167,7 @@ void shift_band(openvdb::FloatGrid& grid, float shift) {
 // voxel; a first-order scheme, or two iterations of any, put the block's |grad phi| outside its test's
 // bound or within 1.5 % of it.
 // The mean and Gaussian passes and every track run band.h's leaf-local loops, which leave the band
-// bit for bit as LevelSetFilter does (the same files) on 2.5 times fewer instructions in all
+// as LevelSetFilter does (to a few float ulps: band.h's `ahead`) on 2.5 times fewer instructions in all
 // (callgrind, `bench --only levelset_100k`: 17.1e9 against 43.5e9; the renormalisation 5.7e9
 // against 29.0e9). The median, mean-curvature and Laplacian flows stay OpenVDB's.
 int vm_level_set_filter(vm_level_set* level_set, int operation, int width, int iterations, double erosion,
