@@ -17,7 +17,7 @@ use rayon::prelude::*;
 
 use super::sum::ordered_sum;
 use super::view::{BoundaryView, FluidView};
-use super::viscosity::{self, ViscousTerms};
+use super::viscosity::ViscousTerms;
 use crate::scene::ViscousOperator;
 
 /// Working vectors of the solver, reused between steps.
@@ -47,7 +47,7 @@ impl ViscositySolverScratch {
 
     /// Computes the step's pair weights ([`ViscousTerms::pair_weight`] of every fluid pair,
     /// [`ViscousTerms::wall_weight`] of every collider pair) for the explicit viscous force
-    /// ([`viscosity::viscous_acceleration_weighted`]) and for [`solve`], which reads them.
+    /// ([`super::viscosity::viscous_acceleration_weighted`]) and for [`solve`], which reads them.
     pub fn compute_weights(&mut self, fluid: FluidView<'_>, boundary: BoundaryView<'_>, terms: ViscousTerms<'_>) {
         pair_weights(fluid, boundary, terms, &mut self.pair_weight, &mut self.boundary_weight);
     }
@@ -68,29 +68,23 @@ pub struct SolveReport {
 }
 
 /// The pair weights of the operator, fixed for the solve (η lagged, positions at the start of
-/// the step; [`ViscousTerms::pair_weight`], [`ViscousTerms::wall_weight`]). Computing them once
+/// the step; [`ViscousTerms::fluid_pair_weight`], [`ViscousTerms::collider_weight`]). Computing them once
 /// makes each CG iteration a sum of multiply-adds.
 fn pair_weights(fluid: FluidView<'_>, boundary: BoundaryView<'_>, terms: ViscousTerms<'_>, pair: &mut Vec<f32>, wall: &mut Vec<f32>) {
-    let kernel = fluid.kernel;
     pair.resize(fluid.neighbours.indices.len(), 0.0);
     wall.resize(boundary.neighbours.indices.len(), 0.0);
     fluid.neighbours.rows_mut(pair).into_par_iter().for_each(|(i, row)| {
         let xi = fluid.position[i];
         for (w, &j) in row.iter_mut().zip(fluid.neighbours.of(i)) {
             let j = j as usize;
-            *w = if terms.both_rigid(i, j) {
-                0.0
-            } else {
-                let eta = viscosity::pair_mean(terms.viscosity[i], terms.viscosity[j]);
-                terms.pair_weight(kernel, i, fluid.offset(xi, j), fluid.mass[j] / terms.density[j], eta)
-            };
+            *w = if terms.both_rigid(i, j) { 0.0 } else { terms.fluid_pair_weight(fluid, i, j, fluid.offset(xi, j)) };
         }
     });
     boundary.neighbours.rows_mut(wall).into_par_iter().for_each(|(i, row)| {
         let xi = fluid.position[i];
         for (w, &b) in row.iter_mut().zip(boundary.neighbours.of(i)) {
             let b = b as usize;
-            *w = terms.wall_weight(kernel, i, fluid.wall_offset(xi, boundary.position[b]), boundary.volume[b], terms.friction[boundary.collider[b] as usize]);
+            *w = terms.collider_weight(fluid, boundary, i, b, fluid.wall_offset(xi, boundary.position[b]));
         }
     });
 }

@@ -186,6 +186,21 @@ impl ViscousTerms<'_> {
         }
     }
 
+    /// [`Self::pair_weight`] of `i`'s fluid neighbour `j` at `offset`: Vⱼ = mⱼ/ρⱼ and the pair's
+    /// mean viscosity ([`pair_mean`]).
+    #[inline]
+    pub fn fluid_pair_weight(&self, fluid: FluidView<'_>, i: usize, j: usize, offset: Vec3) -> f32 {
+        let eta = pair_mean(self.viscosity[i], self.viscosity[j]);
+        self.pair_weight(fluid.kernel, i, offset, fluid.mass[j] / self.density[j], eta)
+    }
+
+    /// [`Self::wall_weight`] of `i`'s collider particle `b` at `offset`: b's volume and its
+    /// collider's friction.
+    #[inline]
+    pub fn collider_weight(&self, fluid: FluidView<'_>, boundary: BoundaryView<'_>, i: usize, b: usize, offset: Vec3) -> f32 {
+        self.wall_weight(fluid.kernel, i, offset, boundary.volume[b], self.friction[boundary.collider[b] as usize])
+    }
+
     /// The collider weight of particle `i` for a collider particle at `offset` = xᵢ − xᵦ of
     /// `volume` Vᵦ on a collider of `friction`: [`Self::pair_weight`] with friction × ηᵢ, the
     /// collider at rest.
@@ -230,14 +245,8 @@ pub fn viscous_acceleration(
     terms: ViscousTerms<'_>,
     velocity: &[Vec3],
 ) -> (Vec3, f32) {
-    let kernel = fluid.kernel;
-    let eta_i = terms.viscosity[i];
-    let pair = |_: usize, j: usize, offset: Vec3| {
-        terms.pair_weight(kernel, i, offset, fluid.mass[j] / terms.density[j], pair_mean(eta_i, terms.viscosity[j]))
-    };
-    let wall = |_: usize, b: usize, offset: Vec3| {
-        terms.wall_weight(kernel, i, offset, boundary.volume[b], terms.friction[boundary.collider[b] as usize])
-    };
+    let pair = |_: usize, j: usize, offset: Vec3| terms.fluid_pair_weight(fluid, i, j, offset);
+    let wall = |_: usize, b: usize, offset: Vec3| terms.collider_weight(fluid, boundary, i, b, offset);
     viscous_sum(i, fluid, boundary, terms, velocity, pair, wall)
 }
 
