@@ -114,6 +114,7 @@ fn rigid_rotation_feels_no_viscous_force() {
                 viscosity: &viscosity,
                 rotation: &rotation,
                 friction: &[],
+            no_slip: &[],
                 rigid: &[],
                 smoothing_length_squared: spacing * spacing,
                 lattice_response: sim.settings().lattice_response,

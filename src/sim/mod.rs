@@ -15,6 +15,7 @@ pub mod kernel;
 pub mod material;
 pub mod memory;
 pub mod neighbours;
+pub mod no_slip;
 pub mod particles;
 pub mod pressure;
 pub mod rigid;

@@ -12,6 +12,7 @@ use crate::scene::{AxisSpec, ColliderSpec, ObjectSpec, PrimitiveSpec, Scene, Tem
 use super::SimError;
 use super::kernel::Kernel;
 use super::neighbours::{NeighbourLists, SpatialGrid, find_neighbours};
+use super::no_slip::WallSurface;
 use super::particles::Boundary;
 
 /// The solid an object is sampled from, in its own coordinates.
@@ -390,6 +391,18 @@ pub enum Containment {
 /// surface.
 pub fn wall_layer_depth(collider: &ColliderSpec) -> f32 {
     if collider.ground.is_some() || collider.box_walls.is_some() { 0.5 } else { 0.0 }
+}
+
+/// A collider's surface for the no-slip mirror of its boundary layer (which
+/// [`wall_layer_depth`] puts behind it).
+pub fn wall_surface(collider: &ColliderSpec) -> WallSurface {
+    if let Some(ground) = &collider.ground {
+        WallSurface::Ground { height: ground.height as f32 }
+    } else if let Some(walls) = &collider.box_walls {
+        WallSurface::Box { min: vec3(walls.min), max: vec3(walls.max), inside: walls.inside }
+    } else {
+        WallSurface::AtParticles
+    }
 }
 
 /// Samples every collider as boundary particles at `spacing` and computes their Akinci volumes.

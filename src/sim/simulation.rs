@@ -25,6 +25,7 @@ use super::sum::ordered_sum;
 use super::timestep::{self, StepLimits};
 use super::view::{BoundaryView, FluidView};
 use super::viscosity::{self, ViscousTerms};
+use super::no_slip::NoSlipWall;
 use super::domain::Periodicity;
 use super::implicit_heat;
 use super::implicit_viscosity::{self, SolveControl};
@@ -170,9 +171,8 @@ pub struct Simulation {
     colliders: Vec<ColliderState>,
     collider_temperature: Vec<Option<f64>>,
     collider_friction: Vec<f32>,
-    /// The viscous drag coefficient of each collider's boundary particles: friction × the
-    /// no-slip mirror factor ([`no_slip_mirror`]).
-    collider_wall_drag: Vec<f32>,
+    /// Each collider's no-slip mirror for the viscous drag of its boundary particles.
+    no_slip: Vec<NoSlipWall>,
     neighbourhood: Neighbourhood,
     scratch: Scratch,
     clock: Clock,
@@ -367,7 +367,8 @@ impl Simulation {
         };
         let collider_temperature = colliders.iter().map(|c| c.temperature).collect();
         let collider_friction = colliders.iter().map(|c| c.friction).collect();
-        let collider_wall_drag = scene.colliders.iter().zip(&colliders).map(|(spec, c)| c.friction * no_slip_mirror(setup::wall_layer_depth(spec))).collect();
+        let gap = CONTAINMENT_GAP * settings.particle_spacing;
+        let no_slip = scene.colliders.iter().map(|spec| NoSlipWall { surface: setup::wall_surface(spec), nearest: gap }).collect();
         let mut simulation = Self {
             settings,
             materials,
@@ -381,7 +382,7 @@ impl Simulation {
             colliders,
             collider_temperature,
             collider_friction,
-            collider_wall_drag,
+            no_slip,
             neighbourhood: Neighbourhood::default(),
             scratch: Scratch::default(),
             clock: Clock { time: 0.0, frame: 1, steps: 0 },
@@ -812,7 +813,8 @@ impl Simulation {
             density: &scratch.density,
             viscosity: &scratch.viscosity,
             rotation: &scratch.rotation,
-            friction: &self.collider_wall_drag,
+            friction: &self.collider_friction,
+            no_slip: &self.no_slip,
             smoothing_length_squared: settings.particle_spacing * settings.particle_spacing,
             lattice_response: settings.lattice_response,
             rigid: &scratch.rigid.rigid,
@@ -993,7 +995,7 @@ impl Simulation {
             boundary,
             colliders,
             collider_friction,
-            collider_wall_drag,
+            no_slip,
             collider_temperature,
             scratch,
             neighbourhood,
@@ -1048,7 +1050,8 @@ impl Simulation {
             density,
             viscosity,
             rotation,
-            friction: collider_wall_drag,
+            friction: collider_friction,
+            no_slip,
             smoothing_length_squared: settings.particle_spacing * settings.particle_spacing,
             lattice_response: settings.lattice_response,
             rigid: fixed,
@@ -1235,6 +1238,10 @@ fn views<'a>(
 /// (Monaghan 1992).
 const WCSPH_FORCE_COEFFICIENT: f64 = 0.25;
 
+/// How far from a ground plane or a box container's wall [`contain`] holds particles, in
+/// spacings.
+const CONTAINMENT_GAP: f32 = 0.25;
+
 /// Puts back particles that got through a ground plane or out of a box container, removing
 /// the velocity that carried them out: a safety net behind the boundary particles, which
 /// stop all but the fastest impacts.
@@ -1242,7 +1249,7 @@ fn contain(colliders: &[ColliderState], particle_spacing: f32, position: &mut [V
     if colliders.iter().all(|c| matches!(c.containment, Containment::None)) {
         return;
     }
-    let gap = 0.25 * particle_spacing;
+    let gap = CONTAINMENT_GAP * particle_spacing;
     position.par_iter_mut().zip(velocity.par_iter_mut()).for_each(|(x, v)| {
         for collider in colliders {
             match collider.containment {
@@ -1269,15 +1276,3 @@ fn contain(colliders: &[ColliderState], particle_spacing: f32, position: &mut [V
     });
 }
 
-/// The factor on a collider's viscous drag that puts a no-slip wall at the collider's surface,
-/// not at its boundary particles (Morris, Fox & Zhu, J. Comput. Phys. 136, 1997, §3: the
-/// boundary particles carry the fluid's velocity mirrored through the surface,
-/// v_b = −(d_b/d_i) vᵢ, so the pair's relative velocity is vᵢ (1 + d_b/d_i)). The layer sits
-/// `depth` spacings behind the surface ([`setup::wall_layer_depth`]) and, with a support of two
-/// spacings, only the first fluid layer, half a spacing in front of it, reaches it: the factor is
-/// 1 + depth/½. A drag on boundary particles at rest put the no-slip plane half a spacing below
-/// a ground: a film h thick then carried the flux of one h + ½ spacing thick, and a Huppert
-/// current at 14 particles across spread 66 % too fast in r⁸ (12 % with the mirror).
-fn no_slip_mirror(depth: f32) -> f32 {
-    1.0 + depth / 0.5
-}

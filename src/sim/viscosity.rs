@@ -26,6 +26,7 @@ use rayon::prelude::*;
 use super::kernel::Kernel;
 use super::material::Material;
 use crate::scene::ViscousOperator;
+use super::no_slip::NoSlipWall;
 use super::view::{BoundaryView, FluidView};
 
 /// 2(d + 2) for d = 3 (Weiler et al. 2018, eq. 10).
@@ -135,6 +136,8 @@ pub struct ViscousTerms<'a> {
     pub rotation: &'a [Vec3],
     /// Friction of each collider: the fraction of a particle's own viscosity felt against it.
     pub friction: &'a [f32],
+    /// Each collider's no-slip mirror (empty: no colliders).
+    pub no_slip: &'a [NoSlipWall],
     /// smoothing_length² (= particle_spacing²), m².
     pub smoothing_length_squared: f32,
     /// `Strain`: the lattice response c of the pair Laplacian
@@ -195,10 +198,17 @@ impl ViscousTerms<'_> {
     }
 
     /// [`Self::wall_weight`] of `i`'s collider particle `b` at `offset`: b's volume and its
-    /// collider's friction.
+    /// collider's friction times the pair's no-slip mirror factor ([`NoSlipWall`]).
     #[inline]
     pub fn collider_weight(&self, fluid: FluidView<'_>, boundary: BoundaryView<'_>, i: usize, b: usize, offset: Vec3) -> f32 {
-        self.wall_weight(fluid.kernel, i, offset, boundary.volume[b], self.friction[boundary.collider[b] as usize])
+        let collider = boundary.collider[b] as usize;
+        let friction = self.friction[collider];
+        if friction == 0.0 {
+            return 0.0;
+        }
+        let position = fluid.position[i];
+        let mirror = self.no_slip[collider].mirror_factor(position, position - offset);
+        self.wall_weight(fluid.kernel, i, offset, boundary.volume[b], friction * mirror)
     }
 
     /// The collider weight of particle `i` for a collider particle at `offset` = xᵢ − xᵦ of

@@ -175,6 +175,7 @@ temperature = {{ uniform = 20.0 }}
             viscosity: &eta,
             rotation: &rotation,
             friction: &[],
+            no_slip: &[],
             smoothing_length_squared: (SPACING * SPACING) as f32,
             lattice_response: self.sim.settings().lattice_response,
             rigid: &[],
