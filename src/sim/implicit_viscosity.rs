@@ -45,8 +45,8 @@ impl ViscositySolverScratch {
     /// Bytes per fluid–boundary pair: the wall weight.
     pub const BYTES_PER_WALL_PAIR: usize = size_of::<f32>();
 
-    /// Computes the step's pair weights ([`ViscousTerms::pair_weight`] of every fluid pair,
-    /// [`ViscousTerms::wall_weight`] of every collider pair) for the explicit viscous force
+    /// Computes the step's pair weights ([`ViscousTerms::fluid_pair_weight`] of every fluid pair,
+    /// [`ViscousTerms::collider_weight`] of every collider pair) for the explicit viscous force
     /// ([`super::viscosity::viscous_acceleration_weighted`]) and for [`solve`], which reads them.
     pub fn compute_weights(&mut self, fluid: FluidView<'_>, boundary: BoundaryView<'_>, terms: ViscousTerms<'_>) {
         pair_weights(fluid, boundary, terms, &mut self.pair_weight, &mut self.boundary_weight);

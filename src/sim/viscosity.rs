@@ -197,8 +197,9 @@ impl ViscousTerms<'_> {
         self.pair_weight(fluid.kernel, i, offset, fluid.mass[j] / self.density[j], eta)
     }
 
-    /// [`Self::wall_weight`] of `i`'s collider particle `b` at `offset`: b's volume and its
-    /// collider's friction times the pair's no-slip mirror factor ([`NoSlipWall`]).
+    /// The weight of `i`'s collider particle `b` at `offset` = xᵢ − xᵦ: [`Self::pair_weight`]
+    /// with b's volume and the viscosity friction × ηᵢ × the pair's no-slip mirror factor
+    /// ([`NoSlipWall`]), the collider at rest.
     #[inline]
     pub fn collider_weight(&self, fluid: FluidView<'_>, boundary: BoundaryView<'_>, i: usize, b: usize, offset: Vec3) -> f32 {
         let collider = boundary.collider[b] as usize;
@@ -208,22 +209,11 @@ impl ViscousTerms<'_> {
         }
         let position = fluid.position[i];
         let mirror = self.no_slip[collider].mirror_factor(position, position - offset);
-        self.wall_weight(fluid.kernel, i, offset, boundary.volume[b], friction * mirror)
-    }
-
-    /// The collider weight of particle `i` for a collider particle at `offset` = xᵢ − xᵦ of
-    /// `volume` Vᵦ on a collider of `friction`: [`Self::pair_weight`] with friction × ηᵢ, the
-    /// collider at rest.
-    #[inline]
-    pub fn wall_weight(&self, kernel: &Kernel, i: usize, offset: Vec3, volume: f32, friction: f32) -> f32 {
-        if friction == 0.0 {
-            return 0.0;
-        }
-        self.pair_weight(kernel, i, offset, volume, friction * self.viscosity[i])
+        self.pair_weight(fluid.kernel, i, offset, boundary.volume[b], friction * mirror * self.viscosity[i])
     }
 
     /// The drag matrix Aᵢᵦ of a collider particle (aᵢ ∋ Aᵢᵦ vᵢ, negative semi-definite) for
-    /// the weight `weight` = [`Self::wall_weight`] at `offset`: −k I for `Strain`, w xᵢᵦ xᵢᵦᵀ
+    /// the weight `weight` = [`Self::collider_weight`] at `offset`: −k I for `Strain`, w xᵢᵦ xᵢᵦᵀ
     /// for `Weiler`.
     #[inline]
     pub fn wall_drag(&self, weight: f32, offset: Vec3) -> Mat3 {
