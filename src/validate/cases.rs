@@ -75,6 +75,9 @@ pub enum Case {
     /// A Bingham layer on an incline, periodic along the slope: flowing with the free-surface
     /// Bingham profile where G h > τ0, still where G h < τ0.
     Incline,
+    /// A Newtonian film on a no-slip ground collider (friction 1), periodic along the ground,
+    /// under gravity tilted along x: its flux against Nusselt's, G h³/(3μ), G = ρ g sin θ.
+    NusseltFilm,
     /// Huppert's (1982) axisymmetric viscous gravity current: a Newtonian cylinder R0 = H = 6.8 cm
     /// of ν = 0.1 m²/s released on a no-slip ground spreads with r_N⁸ growing at 0.13591 g V³/ν.
     HuppertCurrent,
@@ -101,7 +104,7 @@ pub enum Case {
 
 impl Case {
     /// Every case, in report order.
-    pub const ALL: [Case; 26] = [
+    pub const ALL: [Case; 27] = [
         Case::H1Slab,
         Case::H2Cube,
         Case::H2Sphere,
@@ -119,6 +122,7 @@ impl Case {
         Case::HeapAtRest,
         Case::HeapSlump,
         Case::Incline,
+        Case::NusseltFilm,
         Case::HuppertCurrent,
         Case::TwoDensityContact,
         Case::TwoLayerRest,
@@ -150,6 +154,7 @@ impl Case {
             Case::HeapAtRest => "heap-at-rest",
             Case::HeapSlump => "heap-slump",
             Case::Incline => "incline",
+            Case::NusseltFilm => "nusselt-film",
             Case::HuppertCurrent => "huppert-current",
             Case::TwoDensityContact => "two-density-contact",
             Case::TwoLayerRest => "two-layer-rest",
@@ -182,6 +187,7 @@ impl Case {
             Case::HeapAtRest => "yield-stress cylinder under its yield stress (τ0 = 600 Pa > ρ g H = 490 Pa, J = 1e6): the largest particle displacement from t = 0.5 s to 2 s, / spacing",
             Case::HeapSlump => "yield-stress slump (H = D = 5 cm, τ0 = 50 Pa, K = 1 Pa·s, J = 1e4, ground friction 0.5): |s' − s'_Pashias| at t = 2 s, s' = (H − h)/H with h the 98th percentile height within r < H/4; series \"rest\": the height change over the last second, / spacing",
             Case::Incline => "Bingham layer h = 5 mm (τ0 = 5 Pa, μp = 1 Pa·s) on a plane tilted along x, periodic in x, z: G = ρ g sin θ = 2 τ0/h, u = v_x at t = 0.6 s against the free-surface Bingham profile (plug τ0/G deep), / plug speed, series per J; series \"still\": G h = 0.8 τ0, the largest displacement after 0.2 s, / spacing",
+            Case::NusseltFilm => "Newtonian film h = 2 cm (ν = 0.1 m²/s) on a no-slip ground collider (friction 1), periodic along it, gravity tilted along x (sin θ = 0.05), 0.5 s: |flux / Nusselt's G h³/(3μ) − 1|, h = the particles' count × spacing³ over the periodic area",
             Case::HuppertCurrent => "Newtonian cylinder R0 = H = 6.8 cm, ν = 0.1 m²/s, on a no-slip ground (friction 1), 6 s: |slope / 0.13591 g V³/ν − 1| of r_N⁸ against t over 2–6 s (Huppert 1982), r_N the median over 32 sectors of the outermost particle's radius plus half a spacing, V the volume the particles fill (their count × spacing³)",
             Case::TwoDensityContact => "wax (900 kg/m³, 80 °C) and aluminium (2700 kg/m³, 20 °C) blocks 2 × 0.6 × 0.6 cm touching along a face, J = 1e8, no gravity, 2 s: the largest change of the gap between their faces, / spacing (metrics: the aluminium face layer against the contact temperature, the wax face layer against semi-infinite conduction from it)",
             Case::TwoLayerRest => "4 cm of a 3000 kg/m³ Newtonian liquid under 4 cm of a 1000 kg/m³ one in an open box, after 0.8 s: the worse of the two layers' |dp/dz / (−ρ g) − 1| over their interiors (2.5 spacings from floor, interface and surface)",
@@ -207,7 +213,7 @@ impl Case {
     pub fn family(self) -> Family {
         match self {
             Case::H1Slab | Case::H2Cube | Case::H2Sphere | Case::H3Pulse | Case::H4Equal | Case::H4Unequal => Family::HeatConduction,
-            Case::V1Poiseuille | Case::V2Couette | Case::DiffusionRate | Case::HuppertCurrent => Family::NewtonianFlow,
+            Case::V1Poiseuille | Case::V2Couette | Case::DiffusionRate | Case::NusseltFilm | Case::HuppertCurrent => Family::NewtonianFlow,
             Case::V2GnfCouette | Case::V4Bingham | Case::Incline => Family::NonNewtonianFlow,
             Case::V10Rest | Case::HeapAtRest | Case::HeapSlump | Case::TwoDensityContact | Case::TwoLayerRest => Family::RestAndContact,
             Case::Momentum | Case::ContactMomentum | Case::AngularMomentum | Case::RigidRotation | Case::Galilean => Family::Conservation,
@@ -240,6 +246,8 @@ impl Case {
             // 10, 15 and 20 particles across the 5 mm layer.
             Case::Incline => [10.0, 15.0, 20.0].iter().map(|n| INCLINE_DEPTH / n).collect(),
             Case::TwoLayerRest => vec![0.004, 0.003333, 0.002857],
+            // 6, 9 and 12 layers.
+            Case::NusseltFilm => [6.0, 9.0, 12.0].iter().map(|n| FILM_DEPTH / n).collect(),
             // 14, 19 and 24 particles across R0.
             Case::HuppertCurrent => [14.0, 19.0, 24.0].iter().map(|n| HUPPERT_RADIUS / n).collect(),
             Case::DiffusionRate => vec![1e-4 / 16.0, 1e-4 / 24.0, 1e-4 / 32.0],
@@ -275,6 +283,7 @@ impl Case {
             // WCSPH's current took 1,162 s at 14 across (33,634 steps against DFSPH's 1,725), and
             // about 15 times that at 24: measured by hand (issue 11's note), not in the suite.
             Case::HuppertCurrent => vec![Variant::DFSPH_IMPLICIT],
+            Case::NusseltFilm => vec![Variant::DFSPH_IMPLICIT, Variant::WCSPH_IMPLICIT],
             Case::TwoDensityContact => vec![Variant::DFSPH_IMPLICIT, Variant::WCSPH_IMPLICIT],
         }
     }
@@ -298,6 +307,7 @@ impl Case {
             Case::HeapAtRest => (0.1, "the GNF plateau creeps at γ̇ = τ/η0 = 1e-6·ρ g H/Pa·s: a few µm over the interval, 1e-3 of a spacing; the bound is the issue's at-rest criterion"),
             Case::HeapSlump => (0.05, "5 % of H: the slump of the regularised model with the discrete free surface and the ground friction against the ideal Bingham slump of Pashias et al. 1996 (s' = 0.472 at τ' = τ0/(ρ g H) = 0.102); the \"rest\" series' bound is 0.1 spacing"),
             Case::Incline => (0.2, "as V4, first order: the held plane acts from half a spacing below the bed and the strain rate is smoothed at the plug edge (measured E2 0.13 at 10 particles across with DFSPH and with WCSPH, 0.06–0.08 finer); the still series' bound is 0.1 spacing"),
+            Case::NusseltFilm => (0.1, "nominal: reported, not asserted, until the collider's drag is consistent with the operator. What it measures is the collider's no-slip drag as the default strain operator sees it. Its boundary pairs drag on the particle's whole velocity, mirrored (sim::no_slip), where its fluid pairs act on the velocity less the pair's rotation: in a shear that is the strain part only, so the ground carries about twice the wall stress, and the film flows as if its no-slip plane sat about half a spacing up (0.794, 0.846 and 0.870 of Nusselt's flux at 6, 9 and 12 layers with DFSPH, 0.803, 0.852 and 0.878 with WCSPH; giving the boundary pair the rotation of the flow's continuation through the wall, ½ n × vᵢ/d_i, brought DFSPH to 0.912 and 0.929 at 6 and 12 layers in a trial outside the suite). A spreading current's bottom layer is driven harder than hydrostatics says (the single Akinci boundary layer holds it at about twice its hydrostatic pressure), which this drag offsets in huppert-current: fixing the drag alone spread that current at 1.79 of Huppert's rate at 8 across"),
             Case::HuppertCurrent => (0.1, "issue 11's bound, which it sets at 24 particles across. The ground's boundary layer drags with Morris et al.'s no-slip mirror pair by pair (sim::no_slip: 1 + d_b/d_i with each particle's own height d_i), which put the slope at 1.038 at 14 across, where a factor fixed for a first layer at half a spacing read 1.072 (that layer averages 0.36–0.45 spacing above the ground). The front moves by a few per cent of r_N⁸'s slope from one spacing to the next (an offset δ of the front changes it by 8δ/r_N: 11 % for half a spacing at 14 across); the second-moment metric, which every particle enters, reads 0.881 at 14 across"),
             Case::TwoDensityContact => (0.1, "the issue's contact criterion: the number-density form (Solenthaler & Pajarola 2008) sees no interface pressure where the mass-weighted sum pushed the blocks apart (before it, at 1 mm, the gap grew by 7.5 mm in 1 s with DFSPH)"),
             Case::TwoLayerRest => (0.5, "V10's discretisation error (its rows measure 0.20–0.32 at 4 mm) in each layer; the lower layer, under the upper one's load, reads steeper still at 4 mm (the worse layer measured 0.31–0.33 over the four series there, against V10's 0.28–0.31): not understood, open. What the case checks first is the interface: each layer's own ρ g to that accuracy, no particle more than half a spacing across the interface, and rest"),
@@ -315,9 +325,11 @@ impl Case {
     /// time-step study (backward Euler's first-order time error on top of the spatial error):
     /// reported, not asserted (infinite bound); so are the flow cases on the Weiler operator,
     /// kept as a comparison with the default (its lattice anisotropy is a property of the
-    /// method). Their exactness checks (maximum principle, conservation) keep the bound.
+    /// method), and the Nusselt film, which measures a known defect of the default operator at
+    /// the colliders (its bound note). Their exactness checks (maximum principle, conservation)
+    /// keep the bound.
     pub fn bound_for(self, variant: Variant) -> f64 {
-        let comparison = variant.heat_step.is_some() || variant.operator == Some(ViscousOperator::Weiler);
+        let comparison = variant.heat_step.is_some() || variant.operator == Some(ViscousOperator::Weiler) || self == Case::NusseltFilm;
         if comparison && !self.is_exactness_check() { f64::INFINITY } else { self.bound().0 }
     }
 
@@ -342,6 +354,7 @@ impl Case {
             Case::HeapAtRest => heap_at_rest(self, variant, level, spacing).map(|r| vec![r]),
             Case::HeapSlump => heap_slump(self, variant, level, spacing),
             Case::Incline => incline(self, variant, level, spacing),
+            Case::NusseltFilm => nusselt_film(self, variant, level, spacing).map(|r| vec![r]),
             Case::HuppertCurrent => huppert_current(self, variant, level, spacing).map(|r| vec![r]),
             Case::TwoDensityContact => two_density_contact(self, variant, level, spacing).map(|r| vec![r]),
             Case::TwoLayerRest => two_layer_rest(self, variant, level, spacing).map(|r| vec![r]),
@@ -1094,14 +1107,89 @@ fn huppert_current(case: Case, variant: Variant, level: usize, spacing: f64) -> 
     }
     let rate = exact::huppert_front_rate(9.81, volume, HUPPERT_VISCOSITY);
     let ratio = least_squares_slope(&fronts) / rate;
+    // The continuum's own answer for this window: the lubrication equation from the same
+    // cylinder, at the frame times of the fit.
+    let times: Vec<f64> = fronts.iter().map(|&(t, _)| t).collect();
+    let lubrication: Vec<(f64, f64)> = times
+        .iter()
+        .zip(exact::huppert_lubrication_fronts(9.81, HUPPERT_VISCOSITY, HUPPERT_RADIUS, HUPPERT_RADIUS, &times, 400))
+        .map(|(&t, r)| (t, r.powi(8)))
+        .collect();
+    let cylinder_rate = exact::huppert_front_rate(9.81, std::f64::consts::PI * HUPPERT_RADIUS.powi(3), HUPPERT_VISCOSITY);
     let front = fronts.last().map_or(f64::NAN, |&(_, r8)| r8.powf(0.125));
     let metrics = vec![
         Metric::against("r_N⁸ slope over 2–6 s / 0.13591 g V³/ν", ratio, 1.0),
         Metric::against("the same with r_N = √(7⟨r²⟩/3), Huppert's profile's second moment", least_squares_slope(&moments) / rate, 1.0),
         Metric::against("r_N at 6 s, m (Huppert from t = 0)", front, (rate * 6.0).powf(0.125)),
+        Metric::against("lubrication equation from the same cylinder: its r_N⁸ slope / Huppert's", least_squares_slope(&lubrication) / cylinder_rate, 1.0),
         Metric::against("volume the particles fill / cylinder volume", volume / (std::f64::consts::PI * HUPPERT_RADIUS.powi(3)), 1.0),
     ];
     Ok(run.result(variant.label(), level, spacing, ErrorNorms::scalar((ratio - 1.0).abs()), case.bound_for(variant), metrics))
+}
+
+/// The film's depth, m.
+const FILM_DEPTH: f64 = 0.02;
+
+fn nusselt_film(case: Case, variant: Variant, level: usize, spacing: f64) -> Result<CaseResult, ValidateError> {
+    let (density, viscosity, g, sin_tilt) = (1000.0f64, 0.1f64, 9.81f64, 0.05f64);
+    // Eight spacings along each periodic axis: more than two support radii.
+    let length = 8.0 * spacing;
+    let text = format!(
+        r#"
+[scene]
+particle_spacing = {spacing}
+fps = 10
+frames = 6
+gravity = [{gx}, 0.0, {gz}]
+[domain]
+min = [0.0, 0.0, -0.05]
+max = [{length}, {length}, 0.1]
+periodic = ["X", "Y"]
+[[material]]
+name = "m"
+density = {density}
+yield_stress = 0.0
+consistency = {consistency}
+power_index = 1.0
+[[object]]
+name = "film"
+material = "m"
+primitive = {{ box = {{ min = [0.0, 0.0, 0.0], max = [{length}, {length}, {FILM_DEPTH}] }} }}
+[[collider]]
+ground = {{ height = 0.0 }}
+friction = 1.0
+"#,
+        gx = g * sin_tilt,
+        gz = -g * (1.0 - sin_tilt * sin_tilt).sqrt(),
+        consistency = viscosity * density,
+    );
+    let mut run = Runner::new(case.name(), parse_scene(case.name(), &text)?, variant)?;
+    while !run.sim.finished() {
+        run.frame()?;
+    }
+    let p = run.sim.particles();
+    let n = p.len();
+    // The depth the particles fill, one lattice cell each (as huppert-current's volume).
+    let depth = n as f64 * spacing.powi(3) / (length * length);
+    let (gradient, dynamic) = (density * g * sin_tilt, viscosity * density);
+    let nusselt_mean = gradient * depth * depth / (3.0 * dynamic);
+    let mean = p.velocity.iter().map(|v| f64::from(v.x)).sum::<f64>() / n.max(1) as f64;
+    // The bottom and top layers' mean speed against Nusselt's at their mean height.
+    let layer = |pick: &dyn Fn(f32) -> bool| {
+        let members: Vec<usize> = (0..n).filter(|&i| pick(p.position[i].z)).collect();
+        let count = members.len().max(1) as f64;
+        let z = members.iter().map(|&i| f64::from(p.position[i].z)).sum::<f64>() / count;
+        let u = members.iter().map(|&i| f64::from(p.velocity[i].x)).sum::<f64>() / count;
+        u / (gradient / dynamic * (depth * z - 0.5 * z * z))
+    };
+    let spacing_f32 = spacing as f32;
+    let top = p.position.iter().map(|x| x.z).fold(f32::MIN, f32::max);
+    let metrics = vec![
+        Metric::against("flux / Nusselt's G h³/(3μ)", mean / nusselt_mean, 1.0),
+        Metric::against("bottom layer's speed / Nusselt's at its height", layer(&|z| z < spacing_f32), 1.0),
+        Metric::against("top layer's speed / Nusselt's at its height", layer(&|z| z > top - 0.5 * spacing_f32), 1.0),
+    ];
+    Ok(run.result(variant.label(), level, spacing, ErrorNorms::scalar((mean / nusselt_mean - 1.0).abs()), case.bound_for(variant), metrics))
 }
 
 /// A stopped heap's height may change by at most this many spacings over the last second.
@@ -1277,7 +1365,7 @@ fn interior_pressure_slope(p: &crate::sim::Particles, pressure: &[f32], keep: im
 
 /// Slope b of the least-squares line y = a + b x through `points` (NaN for fewer than two
 /// distinct x, so that it can never pass a bound).
-fn least_squares_slope(points: &[(f64, f64)]) -> f64 {
+pub(crate) fn least_squares_slope(points: &[(f64, f64)]) -> f64 {
     let n = points.len() as f64;
     let (mean_x, mean_y) = points.iter().fold((0.0, 0.0), |(sx, sy), &(x, y)| (sx + x / n, sy + y / n));
     let (covariance, variance) = points.iter().fold((0.0, 0.0), |(c, v), &(x, y)| (c + (x - mean_x) * (y - mean_y), v + (x - mean_x) * (x - mean_x)));

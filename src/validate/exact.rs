@@ -220,9 +220,74 @@ pub fn huppert_front_rate(gravity: f64, volume: f64, kinematic_viscosity: f64) -
     1024.0 / (243.0 * std::f64::consts::PI.powi(3)) * gravity * volume.powi(3) / kinematic_viscosity
 }
 
+/// The front r_N (m) at each of `times` (s, ascending) of a viscous gravity current released as
+/// a cylinder of radius `radius` and height `height` (m), from the axisymmetric lubrication
+/// equation Huppert's similarity solution solves (1982, eq. 2.4),
+/// ∂h/∂t = g/(3ν) (1/r) ∂/∂r (r h³ ∂h/∂r), by explicit finite volumes on `cells` cells over
+/// at least twice the radius Huppert's rate gives at the last time (the cylinder's edge on a
+/// face), on a precursor film 10⁻⁵ of the height
+/// thick (the moving front's usual regularisation). The front is where h falls to 1 % of its
+/// height on the axis, interpolated between cells. It answers whether Huppert's asymptotic rate
+/// already holds over a finite window after a release from rest: from the validate case's
+/// cylinder it gives r_N⁸ a slope within 1 % of it over 2–6 s.
+pub fn huppert_lubrication_fronts(gravity: f64, kinematic_viscosity: f64, radius: f64, height: f64, times: &[f64], cells: usize) -> Vec<f64> {
+    let volume = std::f64::consts::PI * radius * radius * height;
+    let last = times.last().copied().unwrap_or(0.0);
+    let extent = 2.0 * (huppert_front_rate(gravity, volume, kinematic_viscosity) * last).powf(0.125).max(radius);
+    // The cylinder's edge on a cell face, so the grid holds its volume exactly.
+    let width = radius / (cells as f64 * radius / extent).ceil();
+    let film = 1e-5 * height;
+    let centre = |k: usize| (k as f64 + 0.5) * width;
+    let mut thickness: Vec<f64> = (0..cells).map(|k| if centre(k) < radius { height } else { film }).collect();
+    // r q at the interior faces, m³/s per radian.
+    let mut flux = vec![0.0; cells + 1];
+    let coefficient = gravity / (3.0 * kinematic_viscosity);
+    let mut time = 0.0;
+    let mut fronts = Vec::with_capacity(times.len());
+    for &until in times {
+        while time < until {
+            let mut fastest = 0.0f64;
+            for k in 1..cells {
+                let face = 0.5 * (thickness[k - 1] + thickness[k]);
+                let diffusivity = coefficient * face.powi(3);
+                fastest = fastest.max(diffusivity);
+                flux[k] = -diffusivity * (thickness[k] - thickness[k - 1]) / width * (k as f64 * width);
+            }
+            // Explicit diffusion is stable below ½ dr²/D; a fifth keeps the front smooth.
+            let dt = (0.2 * width * width / fastest).min(until - time);
+            for k in 0..cells {
+                thickness[k] = (thickness[k] - dt * (flux[k + 1] - flux[k]) / (centre(k) * width)).max(film);
+            }
+            time += dt;
+        }
+        let threshold = 0.01 * thickness[0];
+        let edge = (0..cells - 1).rev().find(|&k| thickness[k] > threshold).unwrap_or(0);
+        fronts.push(centre(edge) + (thickness[edge] - threshold) / (thickness[edge] - thickness[edge + 1]) * width);
+    }
+    fronts
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// The validate case's cylinder (R0 = H = 6.8 cm, ν = 0.1 m²/s): the lubrication front's
+    /// r_N⁸ grows at Huppert's rate over 2–6 s to within 2 % (measured 1.038 on 200 cells,
+    /// 1.0099 on 400, 1.0081 on 800), and r_N at 6 s is Huppert's from t = 0 to 1 % (0.1296 m
+    /// against 0.1291 on 400 cells).
+    #[test]
+    fn lubrication_current_spreads_at_hupperts_rate() {
+        let (g, nu, r0) = (9.81, 0.1, 0.068);
+        let times: Vec<f64> = (8..=24).map(|k| 0.25 * f64::from(k)).collect();
+        let fronts = huppert_lubrication_fronts(g, nu, r0, r0, &times, 400);
+        let points: Vec<(f64, f64)> = times.iter().zip(&fronts).map(|(&t, &r)| (t, r.powi(8))).collect();
+        let slope = crate::validate::cases::least_squares_slope(&points);
+        let rate = huppert_front_rate(g, std::f64::consts::PI * r0.powi(3), nu);
+        eprintln!("lubrication: r_N⁸ slope / Huppert's {:.4}, r_N(6 s) {:.4} m", slope / rate, fronts.last().copied().unwrap_or(0.0));
+        assert!((slope / rate - 1.0).abs() < 0.02, "slope / Huppert's {}", slope / rate);
+        let last = fronts.last().copied().unwrap_or(0.0);
+        assert!((last / (rate * 6.0).powf(0.125) - 1.0).abs() < 0.01, "r_N(6 s) {last}");
+    }
 
     #[test]
     fn huppert_rate_has_the_papers_coefficient() {

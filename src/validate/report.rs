@@ -197,7 +197,8 @@ pub fn markdown(results: &[CaseResult], context: &ReportContext, descriptions: &
         "- Errors: E2 = sqrt(mean((u − u_ref)²)) / max|u_ref| and Einf = max|u − u_ref| / max|u_ref| (REFERENCES.md); \
          the observed order p = log(E2_coarse/E2_fine)/log(dx_coarse/dx_fine) is against the next coarser row. \
          Wall time is the stepping only (setup excluded). `bound` is the E2 bound the tests assert; \
-         `reported` rows are not asserted: implicit heat at a fixed long step (a time-step study) and the Weiler viscosity operator (a comparison with the default strain operator).\n"
+         `reported` rows are not asserted: implicit heat at a fixed long step (a time-step study), the Weiler viscosity operator (a comparison with the default strain operator) \
+         and the Nusselt film (a known defect of the colliders' drag, its bound note).\n"
     );
     let total: f64 = results.iter().map(|r| r.wall_seconds).sum();
     let passing = results.iter().filter(|r| r.passes()).count();
