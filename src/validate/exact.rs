@@ -225,8 +225,8 @@ pub fn huppert_front_rate(gravity: f64, volume: f64, kinematic_viscosity: f64) -
 /// equation Huppert's similarity solution solves (1982, eq. 2.4),
 /// ∂h/∂t = g/(3ν) (1/r) ∂/∂r (r h³ ∂h/∂r), by explicit finite volumes on `cells` cells over
 /// at least twice the radius Huppert's rate gives at the last time (the cylinder's edge on a
-/// face), on a precursor film 10⁻⁵ of the height
-/// thick (the moving front's usual regularisation). The front is where h falls to 1 % of its
+/// face), on a precursor film 10⁻⁵ of the height thick (the moving front's usual
+/// regularisation). The front is where h falls to 1 % of its
 /// height on the axis, interpolated between cells. It answers whether Huppert's asymptotic rate
 /// already holds over a finite window after a release from rest: from the validate case's
 /// cylinder it gives r_N⁸ a slope within 1 % of it over 2–6 s.
