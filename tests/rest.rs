@@ -13,8 +13,8 @@ mod common;
 /// offset it.
 ///
 /// DFSPH takes 16 times fewer steps and leaves more velocity noise at the corners and the free
-/// surface: measured max|v|/√(gH) 0.067 and KE/(MgH) 4.5e-5 against WCSPH's 0.026 and 7.7e-6
-/// (24 December), so its bounds are 0.1 and 3e-4. Its pressure slope reads 17 % steep.
+/// surface: measured max|v|/√(gH) 0.067 and KE/(MgH) 4.5e-5 against WCSPH's 0.026 and 7.7e-6,
+/// so its bounds are 0.1 and 3e-4. Its pressure slope reads 17 % steep.
 #[test]
 fn v10_column_settles_to_hydrostatic_rest_with_wcsph() {
     column_settles("wcsph", 0.05, 1e-4);
