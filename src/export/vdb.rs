@@ -34,7 +34,7 @@
 use std::fs::{self, File};
 use std::path::{Path, PathBuf};
 
-use glam::Vec3;
+use glam::{Vec3, Vec4};
 use rayon::prelude::*;
 use viscomelt_openvdb::{FilterOperation, LeafBuffer, LevelSet, OpenVdbError};
 
@@ -273,6 +273,10 @@ impl LevelSetBuilder {
 
 /// Shepard average of `temperatures` at each voxel centre (see the module docs); returns the
 /// values in `voxels` order and the background (the particles' mean).
+///
+/// The voxels are taken cell by cell (cells one support radius wide): the particles within the
+/// support radius of a cell's box are gathered once, in cell order, as columns, and every voxel of
+/// the cell sums over them ([`NearParticles::shepard`]).
 pub fn rasterise_temperature(
     positions: &[Vec3],
     temperatures: &[f32],
@@ -286,35 +290,88 @@ pub fn rasterise_temperature(
         (temperatures.iter().map(|&t| f64::from(t)).sum::<f64>() / temperatures.len() as f64) as f32
     };
     let grid = CellGrid::new(positions, support_radius);
-    let r2 = support_radius * support_radius;
-    let values = voxels
+    let centre = |ijk: &[i32; 3]| Vec3::new(ijk[0] as f32, ijk[1] as f32, ijk[2] as f32) * voxel_size;
+    let mut by_cell: Vec<(i64, u32)> =
+        voxels.iter().enumerate().map(|(v, ijk)| (CellGrid::key(grid.coord(centre(ijk))), v as u32)).collect();
+    by_cell.par_sort_unstable();
+    let runs: Vec<&[(i64, u32)]> = by_cell.chunk_by(|a, b| a.0 == b.0).collect();
+    let per_cell: Vec<Vec<f32>> = runs
         .par_iter()
-        .map(|ijk| {
-            let x = Vec3::new(ijk[0] as f32, ijk[1] as f32, ijk[2] as f32) * voxel_size;
-            // Cells are one support radius wide: every particle within it lies in the next cells.
-            let (mut weighted, mut weight) = (0.0f64, 0.0f64);
-            grid.for_each_near(x, 1, |i| {
-                let d2 = positions[i].distance_squared(x);
-                if d2 < r2 {
-                    let w = f64::from(1.0 - d2 / r2).powi(3);
-                    weighted += w * f64::from(temperatures[i]);
-                    weight += w;
-                }
-            });
-            if weight > 0.0 {
-                return (weighted / weight) as f32;
-            }
-            let mut nearest = (f32::INFINITY, background);
-            grid.for_each_near(x, 2, |i| {
-                let d2 = positions[i].distance_squared(x);
-                if d2 < nearest.0 {
-                    nearest = (d2, temperatures[i]);
-                }
-            });
-            nearest.1
+        .map(|run| {
+            let c = grid.coord(centre(&voxels[run[0].1 as usize]));
+            let near = NearParticles::of_cell(&grid, c, positions, temperatures);
+            run.iter()
+                .map(|&(_, v)| {
+                    let x = centre(&voxels[v as usize]);
+                    near.shepard(x, support_radius).unwrap_or_else(|| {
+                        let mut nearest = (f32::INFINITY, background);
+                        grid.for_each_near(x, 2, |i| {
+                            let d2 = positions[i].distance_squared(x);
+                            if d2 < nearest.0 {
+                                nearest = (d2, temperatures[i]);
+                            }
+                        });
+                        nearest.1
+                    })
+                })
+                .collect()
         })
         .collect();
+    let mut values = vec![background; voxels.len()];
+    for (run, cell_values) in runs.iter().zip(&per_cell) {
+        for (&(_, v), &value) in run.iter().zip(cell_values) {
+            values[v as usize] = value;
+        }
+    }
     (values, background)
+}
+
+/// The particles within the support radius of one cell's box, as columns of four (SSE lanes; the
+/// padding of the last lies far away and weighs nothing).
+struct NearParticles {
+    x: Vec<Vec4>,
+    y: Vec<Vec4>,
+    z: Vec<Vec4>,
+    temperature: Vec<Vec4>,
+}
+
+impl NearParticles {
+    fn of_cell(grid: &CellGrid, c: [i32; 3], positions: &[Vec3], temperatures: &[f32]) -> Self {
+        let lower = Vec3::new(c[0] as f32, c[1] as f32, c[2] as f32) * grid.cell;
+        let upper = lower + Vec3::splat(grid.cell);
+        let reach2 = grid.cell * grid.cell;
+        let mut near: Vec<(Vec3, f32)> = Vec::new();
+        // Cells are one support radius wide: every particle within it of the box lies in the next cells.
+        grid.for_each_near((lower + upper) * 0.5, 1, |i| {
+            let p = positions[i];
+            if (p.clamp(lower, upper) - p).length_squared() < reach2 {
+                near.push((p, temperatures[i]));
+            }
+        });
+        let far = (Vec3::splat(f32::MAX), 0.0);
+        near.resize(near.len().div_ceil(4) * 4, far);
+        let column = |f: fn(&(Vec3, f32)) -> f32| {
+            near.chunks_exact(4).map(|q| Vec4::new(f(&q[0]), f(&q[1]), f(&q[2]), f(&q[3]))).collect()
+        };
+        Self { x: column(|q| q.0.x), y: column(|q| q.0.y), z: column(|q| q.0.z), temperature: column(|q| q.1) }
+    }
+
+    /// The Shepard average at `x`, weight (1 − d²/R²)³ within R = `support_radius`; `None` with no
+    /// particle within R. Summed in four fixed lanes, so the same whatever the thread count.
+    fn shepard(&self, x: Vec3, support_radius: f32) -> Option<f32> {
+        let inverse_r2 = Vec4::splat(1.0 / (support_radius * support_radius));
+        let (mut weighted, mut weight) = (Vec4::ZERO, Vec4::ZERO);
+        let columns = self.x.iter().zip(&self.y).zip(&self.z).zip(&self.temperature);
+        for (((&px, &py), &pz), &t) in columns {
+            let (dx, dy, dz) = (px - x.x, py - x.y, pz - x.z);
+            let u = (Vec4::ONE - (dx * dx + dy * dy + dz * dz) * inverse_r2).max(Vec4::ZERO);
+            let w = u * u * u;
+            weighted += w * t;
+            weight += w;
+        }
+        let weight = weight.element_sum();
+        (weight > 0.0).then(|| weighted.element_sum() / weight)
+    }
 }
 
 /// Particles binned in cubic cells (a sorted cell list), for the temperature lookup.
@@ -579,6 +636,50 @@ mod tests {
         assert!((values[0] - 4.5).abs() < 1e-4, "{}", values[0]);
         assert!((values[1] - 0.0).abs() <= 100.0 * spacing, "{}", values[1]);
         assert!((values[2] - 9.5).abs() <= 100.0 * spacing, "{}", values[2]);
+    }
+
+    #[test]
+    fn temperature_is_the_shepard_mean_over_every_particle_within_the_support() {
+        // A jittered lattice (a fixed hash for the jitter) and voxels from 1.5 support radii beyond it
+        // to deep inside: every voxel's value against the definition summed over all particles in
+        // f64, or, with none within R, the nearest particle's temperature.
+        let spacing = 0.01f32;
+        let jitter = |n: u32| ((n.wrapping_mul(2_654_435_761) >> 8) as f32 / (1u32 << 24) as f32 - 0.5) * 0.6 * spacing;
+        let mut positions = Vec::new();
+        for i in 0..12u32 {
+            for j in 0..9u32 {
+                for k in 0..7u32 {
+                    let n = 3 * ((i * 9 + j) * 7 + k);
+                    let lattice = Vec3::new(i as f32, j as f32, k as f32) * spacing;
+                    positions.push(lattice + Vec3::new(jitter(n), jitter(n + 1), jitter(n + 2)));
+                }
+            }
+        }
+        let temps: Vec<f32> = positions.iter().map(|p| 20.0 + 3000.0 * p.x * p.y + 500.0 * p.z).collect();
+        let (voxel, radius) = (0.004f32, 2.0 * spacing);
+        let voxels: Vec<[i32; 3]> = (-8..36).flat_map(|i| (-8..30).flat_map(move |j| (-8..24).map(move |k| [i, j, k]))).collect();
+        let (values, _) = rasterise_temperature(&positions, &temps, &voxels, voxel, radius);
+        let mut fallbacks = 0;
+        for (ijk, &value) in voxels.iter().zip(&values) {
+            let x = Vec3::new(ijk[0] as f32, ijk[1] as f32, ijk[2] as f32) * voxel;
+            let (mut weighted, mut weight) = (0.0f64, 0.0f64);
+            for (p, &t) in positions.iter().zip(&temps) {
+                let d2 = f64::from(p.distance_squared(x)) / f64::from(radius * radius);
+                if d2 < 1.0 {
+                    weighted += (1.0 - d2).powi(3) * f64::from(t);
+                    weight += (1.0 - d2).powi(3);
+                }
+            }
+            let expected = if weight > 1e-9 {
+                weighted / weight
+            } else {
+                fallbacks += 1;
+                let nearest = positions.iter().zip(&temps).min_by(|a, b| a.0.distance_squared(x).total_cmp(&b.0.distance_squared(x)));
+                f64::from(*nearest.unwrap().1)
+            };
+            assert!((f64::from(value) - expected).abs() < 1e-4 * expected.abs(), "voxel {ijk:?}: {value} against {expected}");
+        }
+        assert!(fallbacks > 100, "the case must reach voxels with no particle within R: {fallbacks}");
     }
 }
 
