@@ -144,49 +144,88 @@ impl Cells {
     }
 }
 
+/// The voxel box of a leaf that a ball can touch: the ball's centre in leaf-local voxel units
+/// and, per axis, the voxel range [⌈c − r⌉, ⌊c + r⌋] clamped to the leaf; `None` if it misses.
+struct BallBox {
+    local: Vec3,
+    low: [usize; 3],
+    high: [usize; 3],
+}
+
+impl BallBox {
+    #[inline]
+    fn of(origin: [i32; 3], centre: Vec3, radius: f32) -> Option<Self> {
+        // By truncation: without SSE4.1, `ceil` and `floor` are calls.
+        #[inline]
+        fn lower(a: f32) -> usize {
+            if a <= 0.0 {
+                0
+            } else {
+                let t = a as usize;
+                t + usize::from((t as f32) < a)
+            }
+        }
+        #[inline]
+        fn upper(b: f32) -> Option<usize> {
+            (b >= 0.0).then(|| (b as usize).min(LEAF_DIM as usize - 1))
+        }
+        let local = centre - Vec3::new(origin[0] as f32, origin[1] as f32, origin[2] as f32);
+        let high = [upper(local.x + radius)?, upper(local.y + radius)?, upper(local.z + radius)?];
+        let low = [lower(local.x - radius), lower(local.y - radius), lower(local.z - radius)];
+        (0..3).all(|a| low[a] <= high[a]).then_some(Self { local, low, high })
+    }
+}
+
 /// The voxels of the leaf at `origin` within `radius` (voxel units) of `centre`: calls
 /// `f(offset, squared distance)` for each.
 #[inline]
 fn for_each_voxel_in_ball(origin: [i32; 3], centre: Vec3, radius: f32, mut f: impl FnMut(usize, f32)) {
-    // The voxel range [⌈c − r⌉, ⌊c + r⌋] clamped to the leaf, by truncation (without SSE4.1,
-    // `ceil` and `floor` are calls).
-    #[inline]
-    fn lower(a: f32) -> usize {
-        if a <= 0.0 {
-            0
-        } else {
-            let t = a as usize;
-            t + usize::from((t as f32) < a)
-        }
-    }
-    #[inline]
-    fn upper(b: f32) -> Option<usize> {
-        (b >= 0.0).then(|| (b as usize).min(LEAF_DIM as usize - 1))
-    }
-    let local = centre - Vec3::new(origin[0] as f32, origin[1] as f32, origin[2] as f32);
-    let (Some(hx), Some(hy), Some(hz)) = (upper(local.x + radius), upper(local.y + radius), upper(local.z + radius)) else {
+    let Some(BallBox { local, low, high }) = BallBox::of(origin, centre, radius) else {
         return;
     };
-    let (lx, ly, lz) = (lower(local.x - radius), lower(local.y - radius), lower(local.z - radius));
-    if lx > hx || ly > hy || lz > hz {
-        return;
-    }
     let r2 = radius * radius;
-    for x in lx..=hx {
+    for x in low[0]..=high[0] {
         let dx = x as f32 - local.x;
         let dx2 = dx * dx;
-        for y in ly..=hy {
+        for y in low[1]..=high[1] {
             let dy = y as f32 - local.y;
             let dxy2 = dx2 + dy * dy;
             if dxy2 >= r2 {
                 continue;
             }
-            for z in lz..=hz {
+            for z in low[2]..=high[2] {
                 let dz = z as f32 - local.z;
                 let d2 = dxy2 + dz * dz;
                 if d2 < r2 {
                     f(offset_of(x, y, z), d2);
                 }
+            }
+        }
+    }
+}
+
+/// `nearest[v]` ← min(`nearest[v]`, |v − `centre`|²) for the voxels of the leaf at `origin` within
+/// `radius`, and for others of their z-rows (whole rows of 8, which vectorise): those get values of
+/// at least `radius`², which the caller treats as beyond reach.
+#[inline]
+fn nearest_in_rows(origin: [i32; 3], centre: Vec3, radius: f32, nearest: &mut [f32; LEAF_VOXELS]) {
+    let Some(BallBox { local, low, high }) = BallBox::of(origin, centre, radius) else {
+        return;
+    };
+    let r2 = radius * radius;
+    let dz2: [f32; 8] = std::array::from_fn(|z| (z as f32 - local.z) * (z as f32 - local.z));
+    for x in low[0]..=high[0] {
+        let dx = x as f32 - local.x;
+        let dx2 = dx * dx;
+        for y in low[1]..=high[1] {
+            let dy = y as f32 - local.y;
+            let dxy2 = dx2 + dy * dy;
+            if dxy2 >= r2 {
+                continue;
+            }
+            let row = &mut nearest[offset_of(x, y, 0)..][..8];
+            for (n, &d) in row.iter_mut().zip(&dz2) {
+                *n = n.min(dxy2 + d);
             }
         }
     }
@@ -308,14 +347,15 @@ pub fn sphere_union_band(positions: &[Vec3], band: &SphereBand, lower_bound: &(d
                 let mut nearest = [f32::INFINITY; LEAF_VOXELS];
                 cells.for_each_near(c, cell_reach, |points| {
                     for &p in points {
-                        for_each_voxel_in_ball(origin, p, reach, |v, d2| nearest[v] = nearest[v].min(d2));
+                        nearest_in_rows(origin, p, reach, &mut nearest);
                     }
                 });
+                let reach2 = reach * reach;
                 for v in 0..LEAF_VOXELS {
                     if bit(&covered, v) {
                         continue;
                     }
-                    let d = nearest[v].sqrt() - radius;
+                    let d = if nearest[v] < reach2 { nearest[v].sqrt() - radius } else { f32::INFINITY };
                     distance[v] = d;
                     ball[v] = voxel_position(origin, v).extend(d);
                 }
@@ -370,23 +410,48 @@ fn neighbour_table(work: &[WorkLeaf]) -> Vec<[Option<u32>; 27]> {
         .collect()
 }
 
-/// For each voxel of a leaf padded by `margin` voxels (≤ 8) on every side, index (x × e + y) × e + z
-/// with e = 8 + 2 margin: which of the 27 neighbouring leaves holds it and at which offset.
-fn padded_sources(margin: usize) -> Vec<(u8, u16)> {
+/// A run of one z-row of a leaf block padded by a margin, lying in one of the leaf's 27
+/// neighbours: `length` voxels from `block` in the padded block (index (x × e + y) × e + z with
+/// e = 8 + 2 margin) are the neighbour at `slot`'s voxels from `offset` (a leaf's z runs are
+/// contiguous, and a segment stays within one byte of its masks).
+#[derive(Debug, Clone, Copy)]
+struct Segment {
+    block: usize,
+    slot: usize,
+    offset: usize,
+    length: usize,
+}
+
+/// The segments of a leaf block padded by `margin` voxels (≤ 8) on every side, in block order.
+fn padded_segments(margin: usize) -> Vec<Segment> {
     let edge = LEAF_DIM as usize + 2 * margin;
     let m = margin as i32;
-    let mut table = Vec::with_capacity(edge * edge * edge);
-    for x in 0..edge as i32 {
-        for y in 0..edge as i32 {
-            for z in 0..edge as i32 {
-                let (lx, ly, lz) = (x - m, y - m, z - m);
-                let slot = (lx.div_euclid(LEAF_DIM) + 1) * 9 + (ly.div_euclid(LEAF_DIM) + 1) * 3 + lz.div_euclid(LEAF_DIM) + 1;
-                let n = offset_of(lx.rem_euclid(LEAF_DIM) as usize, ly.rem_euclid(LEAF_DIM) as usize, lz.rem_euclid(LEAF_DIM) as usize);
-                table.push((slot as u8, n as u16));
+    let dim = LEAF_DIM as usize;
+    // Along z: (the neighbour's slot step, its first voxel, the length).
+    let parts = [(0, dim - margin, margin), (1, 0, dim), (2, 0, margin)];
+    let mut segments = Vec::with_capacity(3 * edge * edge);
+    for x in 0..edge {
+        let lx = x as i32 - m;
+        for y in 0..edge {
+            let ly = y as i32 - m;
+            let slot = ((lx.div_euclid(LEAF_DIM) + 1) * 9 + (ly.div_euclid(LEAF_DIM) + 1) * 3) as usize;
+            let row = offset_of(lx.rem_euclid(LEAF_DIM) as usize, ly.rem_euclid(LEAF_DIM) as usize, 0);
+            let mut block = (x * edge + y) * edge;
+            for (step, first, length) in parts {
+                if length > 0 {
+                    segments.push(Segment { block, slot: slot + step, offset: row + first, length });
+                }
+                block += length;
             }
         }
     }
-    table
+    segments
+}
+
+/// The `length` bits of `mask` from `offset` (within one byte of it), lowest first.
+#[inline]
+fn mask_bits(mask: &[u64; 8], offset: usize, length: usize) -> u64 {
+    (mask[offset >> 6] >> (offset & 63)) & ((1u64 << length) - 1)
 }
 
 /// One step of a window: the offset, its length and its stride in a padded array.
@@ -424,7 +489,7 @@ fn bound_from_window(work: &mut [WorkLeaf], neighbours: &[[Option<u32>; 27]], ou
     let margin = ((3f32.sqrt() + outer).ceil() as usize).min(LEAF_DIM as usize);
     let reach = (3f32.sqrt() + outer).min(margin as f32);
     let edge = LEAF_DIM as usize + 2 * margin;
-    let sources = padded_sources(margin);
+    let segments = padded_segments(margin);
     let steps = window(reach, edge);
     let adjacent: Vec<isize> = steps.iter().filter(|s| s.length < 1.8).map(|s| s.stride).collect();
     let updates: Vec<Option<(LeafDistances, LeafBalls)>> = work
@@ -434,16 +499,7 @@ fn bound_from_window(work: &mut [WorkLeaf], neighbours: &[[Option<u32>; 27]], ou
             if full_mask(&w.covered) && around.iter().flatten().all(|&n| full_mask(&work[n as usize].covered)) || w.covered == [0; 8] {
                 return None;
             }
-            // Outside distances of the padded block (NaN where inside or unknown).
-            let mut outside = vec![f32::NAN; sources.len()];
-            for (i, &(slot, n)) in sources.iter().enumerate() {
-                if let Some(leaf) = around[slot as usize] {
-                    let d = work[leaf as usize].distance[n as usize];
-                    if d.is_finite() && d >= 0.0 {
-                        outside[i] = d;
-                    }
-                }
-            }
+            let outside = outside_block(work, around, &segments, edge * edge * edge);
             let mut distance = w.distance.clone();
             let mut ball = w.ball.clone();
             for v in 0..LEAF_VOXELS {
@@ -481,6 +537,23 @@ fn bound_from_window(work: &mut [WorkLeaf], neighbours: &[[Option<u32>; 27]], ou
     }
 }
 
+/// The outside distances d_U ≥ 0 of a leaf block padded as `segments` say, read from its 27
+/// neighbours `around`; NaN where inside, unknown or without a leaf.
+fn outside_block(work: &[WorkLeaf], around: &[Option<u32>; 27], segments: &[Segment], voxels: usize) -> Vec<f32> {
+    let mut block = vec![f32::NAN; voxels];
+    for s in segments {
+        if let Some(leaf) = around[s.slot] {
+            let source = &work[leaf as usize].distance[s.offset..][..s.length];
+            for (out, &d) in block[s.block..][..s.length].iter_mut().zip(source) {
+                if d.is_finite() && d >= 0.0 {
+                    *out = d;
+                }
+            }
+        }
+    }
+    block
+}
+
 #[inline]
 fn full_mask(mask: &[u64; 8]) -> bool {
     mask.iter().all(|&w| w == u64::MAX)
@@ -494,7 +567,7 @@ fn full_mask(mask: &[u64; 8]) -> bool {
 /// band.
 fn propagate_inside(work: &mut [WorkLeaf], neighbours: &[[Option<u32>; 27]], inner: f32) {
     let edge = LEAF_DIM as usize + 2;
-    let sources = padded_sources(1);
+    let segments = padded_segments(1);
     let steps: Vec<isize> = window(1.8, edge).into_iter().map(|s| s.stride).collect();
     let limit = inner + 1.0;
     let mut changed: Vec<[u64; 8]> = work
@@ -510,34 +583,33 @@ fn propagate_inside(work: &mut [WorkLeaf], neighbours: &[[Option<u32>; 27]], inn
         })
         .collect();
     loop {
-        let updated: Vec<Option<(LeafDistances, LeafBalls, [u64; 8])>> = work
+        let updated: Vec<Vec<(u16, f32, glam::Vec4)>> = work
             .par_iter()
             .zip(neighbours)
             .map(|(w, around)| {
                 if w.covered == [0; 8] || around.iter().flatten().all(|&n| changed[n as usize] == [0; 8]) {
-                    return None;
+                    return Vec::new();
                 }
                 let mut balls = [glam::Vec4::ZERO; PADDED_ONE];
                 let mut fresh = [false; PADDED_ONE];
-                for (i, &(slot, n)) in sources.iter().enumerate() {
-                    if let Some(leaf) = around[slot as usize]
-                        && bit(&changed[leaf as usize], n as usize)
-                    {
-                        balls[i] = work[leaf as usize].ball[n as usize];
-                        fresh[i] = true;
+                for s in &segments {
+                    let Some(leaf) = around[s.slot] else { continue };
+                    let bits = mask_bits(&changed[leaf as usize], s.offset, s.length);
+                    for k in (0..s.length).filter(|k| bits >> k & 1 == 1) {
+                        balls[s.block + k] = work[leaf as usize].ball[s.offset + k];
+                        fresh[s.block + k] = true;
                     }
                 }
-                let mut distance = w.distance.clone();
-                let mut ball = w.ball.clone();
-                let mut now = [0u64; 8];
+                let near_fresh = dilated(&fresh, edge);
+                let mut improved = Vec::new();
                 for v in 0..LEAF_VOXELS {
-                    if !bit(&w.covered, v) {
-                        continue;
-                    }
                     let (x, y, z) = (v >> 6, (v >> 3) & 7, v & 7);
                     let centre = ((x + 1) * edge + y + 1) * edge + z + 1;
+                    if !bit(&w.covered, v) || !near_fresh[centre] {
+                        continue;
+                    }
                     let here = voxel_position(w.origin, v);
-                    let mut best = (-distance[v]).min(limit);
+                    let mut best = (-w.distance[v]).min(limit);
                     let mut best_ball = None;
                     for &step in &steps {
                         let i = centre.wrapping_add_signed(step);
@@ -551,21 +623,20 @@ fn propagate_inside(work: &mut [WorkLeaf], neighbours: &[[Option<u32>; 27]], inn
                         }
                     }
                     if let Some(b) = best_ball {
-                        distance[v] = -best;
-                        ball[v] = b;
-                        now[v >> 6] |= 1 << (v & 63);
+                        improved.push((v as u16, -best, b));
                     }
                 }
-                (now != [0; 8]).then_some((distance, ball, now))
+                improved
             })
             .collect();
         changed.iter_mut().for_each(|c| *c = [0; 8]);
         let mut any = false;
-        for ((w, update), flag) in work.iter_mut().zip(updated).zip(changed.iter_mut()) {
-            if let Some((distance, ball, now)) = update {
-                w.distance = distance;
-                w.ball = ball;
-                *flag = now;
+        for ((w, improved), flag) in work.iter_mut().zip(updated).zip(changed.iter_mut()) {
+            for (v, distance, ball) in improved {
+                let v = usize::from(v);
+                w.distance[v] = distance;
+                w.ball[v] = ball;
+                flag[v >> 6] |= 1 << (v & 63);
                 any = true;
             }
         }
@@ -573,6 +644,26 @@ fn propagate_inside(work: &mut [WorkLeaf], neighbours: &[[Option<u32>; 27]], inn
             break;
         }
     }
+}
+
+/// `mask` (a cube of edge `edge`, index (x × e + y) × e + z) dilated by one voxel towards its 26
+/// neighbours: which voxels have a set voxel among their neighbours or are set themselves. Only
+/// the voxels off the cube's faces are meaningful. Three passes of three reads instead of 27.
+fn dilated(mask: &[bool; PADDED_ONE], edge: usize) -> [bool; PADDED_ONE] {
+    let mut along_z = [false; PADDED_ONE];
+    for i in 1..PADDED_ONE - 1 {
+        along_z[i] = mask[i - 1] | mask[i] | mask[i + 1];
+    }
+    let mut along_y = [false; PADDED_ONE];
+    for i in edge..PADDED_ONE - edge {
+        along_y[i] = along_z[i - edge] | along_z[i] | along_z[i + edge];
+    }
+    let plane = edge * edge;
+    let mut along_x = [false; PADDED_ONE];
+    for i in plane..PADDED_ONE - plane {
+        along_x[i] = along_y[i - plane] | along_y[i] | along_y[i + plane];
+    }
+    along_x
 }
 
 /// Voxels of a leaf padded by one voxel on every side.
