@@ -174,34 +174,43 @@ impl BallBox {
         let low = [lower(local.x - radius), lower(local.y - radius), lower(local.z - radius)];
         (0..3).all(|a| low[a] <= high[a]).then_some(Self { local, low, high })
     }
+
+    /// Calls `f(x, y, squared distance in the xy-plane)` for each z-row of the box that passes
+    /// within `radius` of the centre.
+    #[inline]
+    fn for_each_row(&self, radius: f32, mut f: impl FnMut(usize, usize, f32)) {
+        let r2 = radius * radius;
+        for x in self.low[0]..=self.high[0] {
+            let dx = x as f32 - self.local.x;
+            let dx2 = dx * dx;
+            for y in self.low[1]..=self.high[1] {
+                let dy = y as f32 - self.local.y;
+                let dxy2 = dx2 + dy * dy;
+                if dxy2 < r2 {
+                    f(x, y, dxy2);
+                }
+            }
+        }
+    }
 }
 
 /// The voxels of the leaf at `origin` within `radius` (voxel units) of `centre`: calls
 /// `f(offset, squared distance)` for each.
 #[inline]
 fn for_each_voxel_in_ball(origin: [i32; 3], centre: Vec3, radius: f32, mut f: impl FnMut(usize, f32)) {
-    let Some(BallBox { local, low, high }) = BallBox::of(origin, centre, radius) else {
+    let Some(ball) = BallBox::of(origin, centre, radius) else {
         return;
     };
     let r2 = radius * radius;
-    for x in low[0]..=high[0] {
-        let dx = x as f32 - local.x;
-        let dx2 = dx * dx;
-        for y in low[1]..=high[1] {
-            let dy = y as f32 - local.y;
-            let dxy2 = dx2 + dy * dy;
-            if dxy2 >= r2 {
-                continue;
-            }
-            for z in low[2]..=high[2] {
-                let dz = z as f32 - local.z;
-                let d2 = dxy2 + dz * dz;
-                if d2 < r2 {
-                    f(offset_of(x, y, z), d2);
-                }
+    ball.for_each_row(radius, |x, y, dxy2| {
+        for z in ball.low[2]..=ball.high[2] {
+            let dz = z as f32 - ball.local.z;
+            let d2 = dxy2 + dz * dz;
+            if d2 < r2 {
+                f(offset_of(x, y, z), d2);
             }
         }
-    }
+    });
 }
 
 /// `nearest[v]` ← min(`nearest[v]`, |v − `centre`|²) for the voxels of the leaf at `origin` within
@@ -209,26 +218,16 @@ fn for_each_voxel_in_ball(origin: [i32; 3], centre: Vec3, radius: f32, mut f: im
 /// at least `radius`², which the caller treats as beyond reach.
 #[inline]
 fn nearest_in_rows(origin: [i32; 3], centre: Vec3, radius: f32, nearest: &mut [f32; LEAF_VOXELS]) {
-    let Some(BallBox { local, low, high }) = BallBox::of(origin, centre, radius) else {
+    let Some(ball) = BallBox::of(origin, centre, radius) else {
         return;
     };
-    let r2 = radius * radius;
-    let dz2: [f32; 8] = std::array::from_fn(|z| (z as f32 - local.z) * (z as f32 - local.z));
-    for x in low[0]..=high[0] {
-        let dx = x as f32 - local.x;
-        let dx2 = dx * dx;
-        for y in low[1]..=high[1] {
-            let dy = y as f32 - local.y;
-            let dxy2 = dx2 + dy * dy;
-            if dxy2 >= r2 {
-                continue;
-            }
-            let row = &mut nearest[offset_of(x, y, 0)..][..8];
-            for (n, &d) in row.iter_mut().zip(&dz2) {
-                *n = n.min(dxy2 + d);
-            }
+    let dz2: [f32; 8] = std::array::from_fn(|z| (z as f32 - ball.local.z) * (z as f32 - ball.local.z));
+    ball.for_each_row(radius, |x, y, dxy2| {
+        let row = &mut nearest[offset_of(x, y, 0)..][..8];
+        for (n, &d) in row.iter_mut().zip(&dz2) {
+            *n = n.min(dxy2 + d);
         }
-    }
+    });
 }
 
 /// d_U of each voxel of a leaf, voxels.
