@@ -91,7 +91,7 @@ fn rigid_rotation_feels_no_viscous_force() {
     let mut grid = SpatialGrid::default();
     grid.build(&p.position, kernel.support_radius());
     let mut lists = NeighbourLists::default();
-    find_neighbours(&p.position, &grid, kernel.support_radius(), true, &Periodicity::NONE, &mut lists);
+    find_neighbours(&p.position, Some(&grid), &grid, kernel.support_radius(), true, &Periodicity::NONE, &mut lists);
     let no_boundary = NeighbourLists { offsets: vec![0; p.len() + 1], indices: Vec::new() };
     let rest_density = vec![900.0f32; p.len()];
     let fluid = FluidView { position: &p.position, mass: &p.mass, rest_density: &rest_density, neighbours: &lists, kernel: &kernel, periodicity: &Periodicity::NONE, uniform_mass: FluidView::masses_are_uniform(&p.mass) };

@@ -77,8 +77,48 @@ fn pair_laplacian_lattice_response() {
     }
 }
 
+/// The pairs of `queries` (i, j) strictly within `radius` by brute force, through the nearest
+/// image, skipping i = j when `same_set`, sorted.
+fn brute_force(queries: &[Vec3], targets: &[Vec3], radius: f32, same_set: bool, periodicity: &Periodicity) -> Vec<Vec<u32>> {
+    queries
+        .iter()
+        .enumerate()
+        .map(|(i, p)| {
+            (0..targets.len() as u32)
+                .filter(|&j| !(same_set && j as usize == i))
+                .filter(|&j| periodicity.minimum_image(*p - targets[j as usize]).length_squared() < radius * radius)
+                .collect()
+        })
+        .collect()
+}
+
+/// The lists of `queries` against `grid`, taken cell by cell (through a grid over the queries)
+/// and one query at a time: the two agree row for row and in order.
+fn both_ways(queries: &[Vec3], grid: &SpatialGrid, radius: f32, same_set: bool, periodicity: &Periodicity) -> NeighbourLists {
+    let mut query_cells = SpatialGrid::default();
+    query_cells.build(queries, radius);
+    let (mut by_cell, mut by_query) = (NeighbourLists::default(), NeighbourLists::default());
+    find_neighbours(queries, Some(&query_cells), grid, radius, same_set, periodicity, &mut by_cell);
+    find_neighbours(queries, None, grid, radius, same_set, periodicity, &mut by_query);
+    assert_eq!(by_cell.offsets, by_query.offsets, "row lengths, by cell and by query");
+    assert_eq!(by_cell.indices, by_query.indices, "rows, by cell and by query");
+    by_cell
+}
+
+/// Every row of `lists` holds exactly `expected`'s neighbours; returns the pair count.
+fn assert_rows(lists: &NeighbourLists, expected: &[Vec<u32>]) -> usize {
+    for (i, expected) in expected.iter().enumerate() {
+        let mut found = lists.of(i).to_vec();
+        found.sort_unstable();
+        assert_eq!(&found, expected, "particle {i}");
+    }
+    lists.pair_count()
+}
+
 /// The grid finds exactly the pairs a brute-force search finds (random points, several cell
-/// occupancies, points far apart included).
+/// occupancies, points far apart included, and points so far out that their cell keys clamp
+/// and two cells 10 km apart share a key), searched by cell and by query alike, within one
+/// set and from one set into another.
 #[test]
 fn neighbour_grid_matches_brute_force() {
     let mut seed = 12345u64;
@@ -89,23 +129,20 @@ fn neighbour_grid_matches_brute_force() {
     let mut points: Vec<Vec3> = (0..3000).map(|_| Vec3::new(random(), random(), random()) * 0.1).collect();
     points.push(Vec3::new(-50.0, 20.0, 3.0));
     points.push(Vec3::new(-50.0, 20.0, 3.001));
+    points.extend([Vec3::new(5.0e4, 0.0, 0.0), Vec3::new(5.0e4 + 0.0078, 0.0, 0.0), Vec3::new(6.0e4, 0.0, 0.0)]);
+    let walls: Vec<Vec3> = (0..2000).map(|_| Vec3::new(random() * 0.12 - 0.01, random() * 0.12 - 0.01, -0.004 * random())).collect();
     let radius = 0.011f32;
     let mut grid = SpatialGrid::default();
     grid.build(&points, radius);
-    let mut lists = NeighbourLists::default();
-    find_neighbours(&points, &grid, radius, true, &Periodicity::NONE, &mut lists);
-    let mut pairs = 0;
-    for (i, p) in points.iter().enumerate() {
-        let mut expected: Vec<u32> = (0..points.len() as u32)
-            .filter(|&j| j as usize != i && (points[j as usize] - *p).length_squared() < radius * radius)
-            .collect();
-        let mut found = lists.of(i).to_vec();
-        expected.sort_unstable();
-        found.sort_unstable();
-        assert_eq!(found, expected, "particle {i}");
-        pairs += found.len();
-    }
-    assert!(pairs > 3000, "the test must exercise real neighbourhoods ({pairs} pairs)");
+    let lists = both_ways(&points, &grid, radius, true, &Periodicity::NONE);
+    let expected = brute_force(&points, &points, radius, true, &Periodicity::NONE);
+    assert_eq!(expected[3002], vec![3003], "the pair far out, and not the point 10 km beyond it");
+    assert!(assert_rows(&lists, &expected) > 3000, "the test must exercise real neighbourhoods");
+    let mut wall_grid = SpatialGrid::default();
+    wall_grid.build(&walls, radius);
+    let lists = both_ways(&points, &wall_grid, radius, false, &Periodicity::NONE);
+    let wall_pairs = assert_rows(&lists, &brute_force(&points, &walls, radius, false, &Periodicity::NONE));
+    assert!(wall_pairs > 500, "the test must exercise pairs into the other set ({wall_pairs})");
 }
 
 /// With periodic x and z the grid finds exactly the pairs a brute-force minimum-image search
@@ -122,18 +159,13 @@ fn periodic_neighbour_search_matches_minimum_image_brute_force() {
     let radius = 0.011f32;
     let mut grid = SpatialGrid::default();
     grid.build(&points, radius);
-    let mut lists = NeighbourLists::default();
-    find_neighbours(&points, &grid, radius, true, &periodicity, &mut lists);
-    let mut across = 0;
-    for (i, p) in points.iter().enumerate() {
-        let mut expected: Vec<u32> = (0..points.len() as u32)
-            .filter(|&j| j as usize != i && periodicity.minimum_image(*p - points[j as usize]).length_squared() < radius * radius)
-            .collect();
-        across += expected.iter().filter(|&&j| (*p - points[j as usize]).length_squared() >= radius * radius).count();
-        let mut found = lists.of(i).to_vec();
-        expected.sort_unstable();
-        found.sort_unstable();
-        assert_eq!(found, expected, "particle {i}");
-    }
+    let lists = both_ways(&points, &grid, radius, true, &periodicity);
+    let expected = brute_force(&points, &points, radius, true, &periodicity);
+    let across: usize = expected
+        .iter()
+        .enumerate()
+        .map(|(i, row)| row.iter().filter(|&&j| (points[i] - points[j as usize]).length_squared() >= radius * radius).count())
+        .sum();
+    assert_rows(&lists, &expected);
     assert!(across > 100, "the test must exercise pairs across the seams ({across})");
 }

@@ -5,7 +5,9 @@
 //! are built per particle in parallel and concatenated in particle order: the result does not
 //! depend on the thread count.
 
-use glam::Vec3;
+use std::ops::Range;
+
+use glam::{Vec3, Vec4};
 use rayon::prelude::*;
 
 use super::domain::Periodicity;
@@ -47,8 +49,13 @@ fn cell_of(position: Vec3, cell_size: f32) -> [i64; 3] {
 /// Packs a cell into 63 bits (21 per axis: ±10⁶ cells, kilometres at millimetre cells).
 #[inline]
 fn pack(cell: [i64; 3]) -> u64 {
-    let part = |c: i64| ((c + BIAS).clamp(0, (1 << 21) - 1)) as u64;
     (part(cell[0]) << 42) | (part(cell[1]) << 21) | part(cell[2])
+}
+
+/// One axis of a packed key: the cell index biased and clamped to 21 bits.
+#[inline]
+fn part(c: i64) -> u64 {
+    ((c + BIAS).clamp(0, (1 << 21) - 1)) as u64
 }
 
 #[inline]
@@ -99,27 +106,96 @@ impl SpatialGrid {
         }
     }
 
-    /// Calls `visit` with the index and position of every bucketed particle in the 27 cells
-    /// around `position`, column by column and in key order within each. The three cells of a
-    /// column along z have consecutive keys, so their entries are one run of the sorted
-    /// entries: one table lookup finds the run's start (a second or third only where the lower
-    /// cells are empty), and the run is read until its keys pass the column's top cell.
+    /// Calls `visit` with the entry range of each z-column of three cells around `cell`, the
+    /// nine columns in a fixed order. The three cells of a column have consecutive keys, so
+    /// their entries are one run of the sorted entries: one table lookup finds the run's start
+    /// (a second or third only where the lower cells are empty), and the run is read until its
+    /// keys pass the column's top cell.
     #[inline]
-    pub fn for_each_candidate(&self, position: Vec3, mut visit: impl FnMut(u32, Vec3)) {
+    fn for_each_column(&self, [cx, cy, cz]: [i64; 3], mut visit: impl FnMut(Range<usize>)) {
         if self.entries.is_empty() {
             return;
         }
-        let [cx, cy, cz] = cell_of(position, self.cell_size);
-        for dx in -1..=1 {
-            for dy in -1..=1 {
+        // Far out, neighbouring columns clamp to one key: each key is visited once.
+        let distinct = |c: i64, d: i64| d == -1 || part(c + d) != part(c + d - 1);
+        for dx in (-1..=1).filter(|&dx| distinct(cx, dx)) {
+            for dy in (-1..=1).filter(|&dy| distinct(cy, dy)) {
                 let column = [cx + dx, cy + dy];
                 let top = pack([column[0], column[1], cz + 1]);
                 let Some(start) = (-1..=1).find_map(|dz| self.first_entry(pack([column[0], column[1], cz + dz]))) else {
                     continue;
                 };
-                let run = self.entries[start..].iter().take_while(|(key, _)| *key <= top);
-                for (&(_, index), &point) in run.zip(&self.points[start..]) {
-                    visit(index, point);
+                let length = self.entries[start..].iter().take_while(|(key, _)| *key <= top).count();
+                visit(start..start + length);
+            }
+        }
+    }
+
+    /// Calls `visit` with the index and position of every bucketed particle in the 27 cells
+    /// around `position`, column by column and in key order within each.
+    #[inline]
+    pub fn for_each_candidate(&self, position: Vec3, mut visit: impl FnMut(u32, Vec3)) {
+        self.for_each_column(cell_of(position, self.cell_size), |run| {
+            for (&(_, index), &point) in self.entries[run.clone()].iter().zip(&self.points[run]) {
+                visit(index, point);
+            }
+        });
+    }
+}
+
+/// Candidates per block of [`Candidates::within`]'s distance test (two SIMD vectors of four).
+const LANES: usize = 8;
+
+/// The candidates of one query cell ([`SpatialGrid::for_each_candidate`]'s, in its order) as
+/// columns, padded to whole blocks of [`LANES`] with points at infinity, which no query reaches.
+/// Every query of the cell tests the same columns: the table lookups are made once per cell and
+/// the distance test runs [`LANES`] candidates at a time.
+#[derive(Debug, Default)]
+struct Candidates {
+    x: Vec<f32>,
+    y: Vec<f32>,
+    z: Vec<f32>,
+    index: Vec<u32>,
+}
+
+impl Candidates {
+    /// Refills the columns with the particles of `grid` in the 27 cells around `cell`.
+    fn gather(&mut self, grid: &SpatialGrid, cell: [i64; 3]) {
+        self.x.clear();
+        self.y.clear();
+        self.z.clear();
+        self.index.clear();
+        grid.for_each_column(cell, |run| {
+            let (entries, points) = (&grid.entries[run.clone()], &grid.points[run]);
+            self.x.extend(points.iter().map(|p| p.x));
+            self.y.extend(points.iter().map(|p| p.y));
+            self.z.extend(points.iter().map(|p| p.z));
+            self.index.extend(entries.iter().map(|&(_, index)| index));
+        });
+        let padded = self.x.len().next_multiple_of(LANES);
+        self.x.resize(padded, f32::INFINITY);
+        self.y.resize(padded, f32::INFINITY);
+        self.z.resize(padded, f32::INFINITY);
+        self.index.resize(padded, u32::MAX);
+    }
+
+    /// Appends to `out`, in column order, the candidates strictly closer to `query` than
+    /// √`radius_squared`, except `skip`: the same test, term for term, as the per-query search.
+    #[inline]
+    fn within(&self, query: Vec3, radius_squared: f32, skip: Option<u32>, out: &mut Vec<u32>) {
+        let (qx, qy, qz, reach) = (Vec4::splat(query.x), Vec4::splat(query.y), Vec4::splat(query.z), Vec4::splat(radius_squared));
+        for block in (0..self.x.len()).step_by(LANES) {
+            let lanes = |half: usize| {
+                let at = block + 4 * half;
+                let (dx, dy, dz) = (Vec4::from_slice(&self.x[at..]) - qx, Vec4::from_slice(&self.y[at..]) - qy, Vec4::from_slice(&self.z[at..]) - qz);
+                (dx * dx + dy * dy + dz * dz).cmplt(reach).bitmask()
+            };
+            let mut inside = lanes(0) | lanes(1) << 4;
+            while inside != 0 {
+                let j = self.index[block + inside.trailing_zeros() as usize];
+                inside &= inside - 1;
+                if Some(j) != skip {
+                    out.push(j);
                 }
             }
         }
@@ -142,8 +218,8 @@ impl NeighbourLists {
     /// Bytes per stored pair: the neighbour index.
     pub const BYTES_PER_PAIR: usize = size_of::<u32>();
     /// Bytes per query particle and per pair that [`find_neighbours`] holds while it builds the lists
-    /// (its per-chunk counts and indices, next to the lists being refilled).
-    pub const BUILD_BYTES_PER_ROW: usize = size_of::<u32>();
+    /// (its per-chunk rows and indices and each row's location, next to the lists being refilled).
+    pub const BUILD_BYTES_PER_ROW: usize = 2 * size_of::<(u32, u32)>();
     /// See [`NeighbourLists::BUILD_BYTES_PER_ROW`].
     pub const BUILD_BYTES_PER_PAIR: usize = size_of::<u32>();
     /// Bytes per row of [`NeighbourLists::rows_mut`]'s temporary row list.
@@ -191,56 +267,173 @@ pub struct Neighbourhood {
 
 /// Finds, for each of `queries`, the particles of `grid` within `radius` (strictly closer,
 /// through the nearest image along the periodic axes of `periodicity`), skipping the query
-/// itself when `same_set` (the grid was built over the queries).
+/// itself when `same_set` (the grid was built over the queries). Each row lists its
+/// neighbours in [`SpatialGrid::for_each_candidate`]'s order, so the lists are the same
+/// however the queries are grouped and whatever the thread count.
 ///
-/// Reads `queries` and a `grid` built with cell size ≥ `radius`; writes `out`.
+/// With `query_cells`, a grid built over `queries` with `grid`'s cell size, the queries are
+/// taken cell by cell ([`Candidates`]); without it, or for a query that needs a periodic image,
+/// one at a time.
+///
+/// Reads `queries`, `query_cells` and a `grid` built with cell size ≥ `radius`; writes `out`.
 pub fn find_neighbours(
     queries: &[Vec3],
+    query_cells: Option<&SpatialGrid>,
     grid: &SpatialGrid,
     radius: f32,
     same_set: bool,
     periodicity: &Periodicity,
     out: &mut NeighbourLists,
 ) {
-    const CHUNK: usize = 1024;
-    let radius_squared = radius * radius;
-    let chunks: Vec<(Vec<u32>, Vec<u32>)> = queries
-        .par_chunks(CHUNK)
-        .enumerate()
-        .map(|(chunk, points)| {
-            let mut counts = Vec::with_capacity(points.len());
-            let mut indices = Vec::with_capacity(points.len() * 40);
-            for (local, &p) in points.iter().enumerate() {
-                let i = (chunk * CHUNK + local) as u32;
-                let before = indices.len();
-                // Near a periodic face the query is repeated at its images (a pair meets through
-                // one image only: a periodic length exceeds two support radii).
-                let (shifts, count) = periodicity.image_shifts(p, radius);
-                for &shift in &shifts[..count] {
-                    let q = p + shift;
-                    grid.for_each_candidate(q, |j, target| {
-                        if (!same_set || j != i) && (target - q).length_squared() < radius_squared {
-                            indices.push(j);
-                        }
-                    });
-                }
-                counts.push((indices.len() - before) as u32);
-            }
-            (counts, indices)
-        })
-        .collect();
-    out.offsets.clear();
-    out.offsets.reserve(queries.len() + 1);
-    out.offsets.push(0);
-    out.indices.clear();
-    let mut total = 0u32;
-    for (counts, indices) in &chunks {
-        for &c in counts {
-            total += c;
-            out.offsets.push(total);
-        }
-        out.indices.extend_from_slice(indices);
+    let search = Search { grid, radius, same_set, periodicity };
+    match query_cells {
+        Some(cells) if cells.cell_size == grid.cell_size && cells.entries.len() == queries.len() => search.by_cell(cells, out),
+        _ => search.by_query(queries, out),
     }
+}
+
+/// The rows one task of [`Search::by_cell`] found, in the order it took its queries.
+struct ChunkRows {
+    /// (query, start of its row in `indices`) for each query.
+    rows: Vec<(u32, u32)>,
+    /// The rows, one after the other.
+    indices: Vec<u32>,
+}
+
+/// One neighbour search of [`find_neighbours`].
+struct Search<'a> {
+    grid: &'a SpatialGrid,
+    radius: f32,
+    same_set: bool,
+    periodicity: &'a Periodicity,
+}
+
+impl Search<'_> {
+    /// Appends the neighbours of query `i` at `position` to `indices`, through every image.
+    fn one(&self, i: u32, position: Vec3, indices: &mut Vec<u32>) {
+        let radius_squared = self.radius * self.radius;
+        // Near a periodic face the query is repeated at its images (a pair meets through one
+        // image only: a periodic length exceeds two support radii).
+        let (shifts, count) = self.periodicity.image_shifts(position, self.radius);
+        for &shift in &shifts[..count] {
+            let q = position + shift;
+            self.grid.for_each_candidate(q, |j, target| {
+                if (!self.same_set || j != i) && (target - q).length_squared() < radius_squared {
+                    indices.push(j);
+                }
+            });
+        }
+    }
+
+    /// Every query on its own, in chunks of consecutive queries.
+    fn by_query(&self, queries: &[Vec3], out: &mut NeighbourLists) {
+        const CHUNK: usize = 1024;
+        let chunks: Vec<(Vec<u32>, Vec<u32>)> = queries
+            .par_chunks(CHUNK)
+            .enumerate()
+            .map(|(chunk, points)| {
+                let mut counts = Vec::with_capacity(points.len());
+                let mut indices = Vec::with_capacity(points.len() * 40);
+                for (local, &p) in points.iter().enumerate() {
+                    let before = indices.len();
+                    self.one((chunk * CHUNK + local) as u32, p, &mut indices);
+                    counts.push((indices.len() - before) as u32);
+                }
+                (counts, indices)
+            })
+            .collect();
+        out.offsets.clear();
+        out.offsets.reserve(queries.len() + 1);
+        out.offsets.push(0);
+        out.indices.clear();
+        let mut total = 0u32;
+        for (counts, indices) in &chunks {
+            for &c in counts {
+                total += c;
+                out.offsets.push(total);
+            }
+            out.indices.extend_from_slice(indices);
+        }
+    }
+
+    /// The queries cell by cell of `cells`, then the rows put in query order.
+    fn by_cell(&self, cells: &SpatialGrid, out: &mut NeighbourLists) {
+        let chunks = self.rows_by_cell(cells);
+        in_query_order(&chunks, cells.entries.len(), out);
+    }
+
+    /// The rows of the queries bucketed in `cells`, in parallel over runs of 1,024 entries (a
+    /// run takes the cells that start in it).
+    fn rows_by_cell(&self, cells: &SpatialGrid) -> Vec<ChunkRows> {
+        const CHUNK: usize = 1024;
+        let entries = &cells.entries;
+        let radius_squared = self.radius * self.radius;
+        let starts_cell = |e: usize| e == 0 || entries[e - 1].0 != entries[e].0;
+        (0..entries.len().div_ceil(CHUNK))
+            .into_par_iter()
+            .map(|chunk| {
+                let mut rows = Vec::with_capacity(CHUNK + CHUNK / 2);
+                let mut indices = Vec::with_capacity(CHUNK * 40);
+                let mut candidates = Candidates::default();
+                let mut e = (chunk * CHUNK..entries.len().min((chunk + 1) * CHUNK)).find(|&e| starts_cell(e)).unwrap_or(entries.len());
+                while e < entries.len() && e < (chunk + 1) * CHUNK {
+                    let end = e + entries[e..].iter().take_while(|entry| entry.0 == entries[e].0).count();
+                    let home = cell_of(cells.points[e], cells.cell_size);
+                    candidates.gather(self.grid, home);
+                    for (&(_, i), &p) in entries[e..end].iter().zip(&cells.points[e..end]) {
+                        rows.push((i, indices.len() as u32));
+                        // Keys are clamped far out: a cell shared by the key alone is searched per query.
+                        if self.periodicity.image_shifts(p, self.radius).1 == 1 && cell_of(p, cells.cell_size) == home {
+                            candidates.within(p, radius_squared, self.same_set.then_some(i), &mut indices);
+                        } else {
+                            self.one(i, p, &mut indices);
+                        }
+                    }
+                    e = end;
+                }
+                ChunkRows { rows, indices }
+            })
+            .collect()
+    }
+}
+
+/// Writes the rows of `chunks`, which hold each of `queries` queries once, to `out` in query order.
+fn in_query_order(chunks: &[ChunkRows], queries: usize, out: &mut NeighbourLists) {
+    const ROWS: usize = 1024;
+    // Where each query's row lies: (chunk, start), and its length in `out.offsets`.
+    let mut location = vec![(0u32, 0u32); queries];
+    out.offsets.clear();
+    out.offsets.resize(queries + 1, 0);
+    for (chunk, ChunkRows { rows, indices }) in chunks.iter().enumerate() {
+        for (k, &(i, start)) in rows.iter().enumerate() {
+            let end = rows.get(k + 1).map_or(indices.len() as u32, |next| next.1);
+            location[i as usize] = (chunk as u32, start);
+            out.offsets[i as usize + 1] = end - start;
+        }
+    }
+    for i in 0..queries {
+        out.offsets[i + 1] += out.offsets[i];
+    }
+    out.indices.clear();
+    out.indices.resize(out.offsets[queries] as usize, 0);
+    let mut pieces = Vec::with_capacity(queries.div_ceil(ROWS));
+    let mut rest = out.indices.as_mut_slice();
+    for first in (0..queries).step_by(ROWS) {
+        let last = (first + ROWS).min(queries);
+        let (piece, tail) = rest.split_at_mut((out.offsets[last] - out.offsets[first]) as usize);
+        pieces.push((first..last, piece));
+        rest = tail;
+    }
+    let offsets = &out.offsets;
+    pieces.into_par_iter().for_each(|(rows, piece)| {
+        let base = offsets[rows.start] as usize;
+        for i in rows {
+            let (chunk, start) = location[i];
+            let (from, to) = (offsets[i] as usize - base, offsets[i + 1] as usize - base);
+            let source = &chunks[chunk as usize].indices[start as usize..];
+            piece[from..to].copy_from_slice(&source[..to - from]);
+        }
+    });
 }
 
 /// The order (new index → old index) that sorts `positions` along a Z-order (Morton) curve of
@@ -259,7 +452,7 @@ pub fn morton_order(positions: &[Vec3], cell_size: f32) -> Vec<u32> {
         .par_iter()
         .enumerate()
         .map(|(i, &p)| {
-            let c = cell_of(p, cell_size).map(|c| ((c + BIAS).clamp(0, (1 << 21) - 1)) as u64);
+            let c = cell_of(p, cell_size).map(part);
             (spread(c[0]) | spread(c[1]) << 1 | spread(c[2]) << 2, i as u32)
         })
         .collect();

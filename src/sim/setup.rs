@@ -473,7 +473,7 @@ pub fn boundary_volumes(position: &[Vec3], kernel: &Kernel, particle_spacing: f3
     let mut grid = SpatialGrid::default();
     grid.build(position, kernel.support_radius());
     let mut lists = NeighbourLists::default();
-    find_neighbours(position, &grid, kernel.support_radius(), true, &super::domain::Periodicity::NONE, &mut lists);
+    find_neighbours(position, Some(&grid), &grid, kernel.support_radius(), true, &super::domain::Periodicity::NONE, &mut lists);
     let self_weight = kernel.value(0.0);
     (0..position.len())
         .into_par_iter()

@@ -414,7 +414,7 @@ impl Simulation {
     pub fn memory_estimate(&self, methods: &super::memory::Methods) -> super::memory::MemoryEstimate {
         let support_radius = self.settings.kernel.support_radius();
         let mut lists = super::neighbours::NeighbourLists::default();
-        find_neighbours(&self.particles.position, &self.boundary_grid, support_radius, false, &self.settings.periodicity, &mut lists);
+        find_neighbours(&self.particles.position, None, &self.boundary_grid, support_radius, false, &self.settings.periodicity, &mut lists);
         let wall_pairs = lists.pair_count() as f64;
         super::memory::MemoryEstimate::new(methods, self.particles.len(), self.boundary.len(), wall_pairs, support_radius, self.settings.particle_spacing)
     }
@@ -695,8 +695,8 @@ impl Simulation {
             }
             neighbourhood.grid.build(&particles.position, support_radius);
             let periodicity = &settings.periodicity;
-            find_neighbours(&particles.position, &neighbourhood.grid, support_radius, true, periodicity, &mut neighbourhood.fluid);
-            find_neighbours(&particles.position, boundary_grid, support_radius, false, periodicity, &mut neighbourhood.boundary);
+            find_neighbours(&particles.position, Some(&neighbourhood.grid), &neighbourhood.grid, support_radius, true, periodicity, &mut neighbourhood.fluid);
+            find_neighbours(&particles.position, Some(&neighbourhood.grid), boundary_grid, support_radius, false, periodicity, &mut neighbourhood.boundary);
         });
         self.neighbours_current = !self.settings.motion;
     }

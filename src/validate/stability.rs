@@ -110,9 +110,9 @@ temperature = {{ uniform = 20.0 }}
         let mut grid = SpatialGrid::default();
         grid.build(&positions, kernel.support_radius());
         let mut neighbours = NeighbourLists::default();
-        find_neighbours(&positions, &grid, kernel.support_radius(), true, &Periodicity::NONE, &mut neighbours);
+        find_neighbours(&positions, Some(&grid), &grid, kernel.support_radius(), true, &Periodicity::NONE, &mut neighbours);
         let mut empty = NeighbourLists::default();
-        find_neighbours(&positions, &SpatialGrid::default(), kernel.support_radius(), false, &Periodicity::NONE, &mut empty);
+        find_neighbours(&positions, None, &SpatialGrid::default(), kernel.support_radius(), false, &Periodicity::NONE, &mut empty);
         let rest_density: Vec<f32> = sim.particles().material.iter().map(|&m| sim.materials()[m as usize].rest_density).collect();
         let mut lattice = Self { sim, kernel, neighbours, empty, density: Vec::new(), rest_density, checkerboard: Vec::new() };
         let mut computed = Vec::new();
