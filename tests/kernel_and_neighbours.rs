@@ -1,6 +1,6 @@
 //! The kernel's normalisation and gradient, and the neighbour grid against brute force.
 
-use glam::Vec3;
+use glam::{Vec3, Vec4};
 use viscomelt::scene::KernelKind;
 use viscomelt::sim::Kernel;
 use viscomelt::sim::domain::Periodicity;
@@ -52,6 +52,39 @@ fn kernel_gradient_matches_finite_differences() {
 /// within 5 % at support = 2 spacings (the Wendland kernel's known self-contribution bias with
 /// few neighbours, Dehnen & Aly 2012, which the solver removes by calibrating particle masses on
 /// the lattice) and within 0.1 % at 6 spacings.
+/// The four-lane kernels give the scalar kernels' values bit for bit (the stages that take
+/// pairs four at a time keep their sums exactly): at every distance from 0 through the
+/// support and past it, across the cubic spline's two pieces, at zero and round-off offsets.
+#[test]
+fn four_lane_kernels_equal_the_scalar_ones_bit_for_bit() {
+    let support = 0.02f32;
+    let mut seed = 99u64;
+    let mut random = || {
+        seed = seed.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+        (seed >> 40) as f32 / (1u64 << 24) as f32 - 0.5
+    };
+    let mut offsets: Vec<Vec3> = (0..4000).map(|_| Vec3::new(random(), random(), random()) * 1.5 * support).collect();
+    offsets.extend([Vec3::ZERO, Vec3::new(1e-9, 0.0, 0.0), Vec3::new(0.5 * support, 0.0, 0.0), Vec3::new(0.0, support, 0.0), Vec3::new(0.0, 0.0, -support)]);
+    offsets.extend((0..40).map(|k| Vec3::new(0.0, 0.0, support * (0.49 + 0.0005 * k as f32))));
+    for kind in [KernelKind::Wendland, KernelKind::Cubic] {
+        let kernel = Kernel::new(kind, support);
+        for four in offsets.chunks_exact(4) {
+            let lanes = [0, 1, 2].map(|c| Vec4::new(four[0][c], four[1][c], four[2][c], four[3][c]));
+            let distance = Vec4::from_array(four.iter().map(|o| o.length()).collect::<Vec<_>>().try_into().unwrap());
+            let (values, slopes, gradients) = (kernel.values(distance), kernel.derivatives(distance), kernel.gradients(lanes, distance));
+            for (lane, offset) in four.iter().enumerate() {
+                let r = offset.length();
+                let gradient = kernel.gradient(*offset, r);
+                assert_eq!(values[lane].to_bits(), kernel.value(r).to_bits(), "{kind:?} W at {r}");
+                assert_eq!(slopes[lane].to_bits(), kernel.derivative(r).to_bits(), "{kind:?} W' at {r}");
+                for c in 0..3 {
+                    assert_eq!(gradients[c][lane].to_bits(), gradient[c].to_bits(), "{kind:?} grad W at {offset}");
+                }
+            }
+        }
+    }
+}
+
 #[test]
 fn lattice_sum_converges_to_the_inverse_cell_volume() {
     let spacing = 0.005f32;

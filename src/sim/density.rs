@@ -26,11 +26,13 @@ pub fn compute_density(fluid: FluidView<'_>, boundary: BoundaryView<'_>, density
             let xi = fluid.position[i];
             let mut sum = fluid.mass[i] * self_weight;
             let mut closest = f32::INFINITY;
-            for &j in fluid.neighbours.of(i) {
-                let distance = fluid.offset(xi, j as usize).length();
-                closest = closest.min(distance);
-                sum += fluid.mass[i] * kernel.value(distance);
-            }
+            fluid.for_each_four(i, |_, count, _, distance| {
+                let weight = kernel.values(distance);
+                for lane in 0..count {
+                    closest = closest.min(distance[lane]);
+                    sum += fluid.mass[i] * weight[lane];
+                }
+            });
             let mut walls = 0.0;
             for &b in boundary.neighbours.of(i) {
                 walls += boundary.volume[b as usize] * kernel.value((fluid.wall_offset(xi, boundary.position[b as usize])).length());

@@ -128,11 +128,13 @@ pub fn prepare(fluid: FluidView<'_>, boundary: BoundaryView<'_>, scratch: &mut D
     scratch.fluid_gradient.resize(fluid.neighbours.pair_count(), Vec3::ZERO);
     scratch.wall_gradient.resize(boundary.neighbours.pair_count(), Vec3::ZERO);
     fluid.neighbours.rows_mut(&mut scratch.fluid_gradient).into_par_iter().for_each(|(i, row)| {
-        let xi = fluid.position[i];
-        for (g, &j) in row.iter_mut().zip(fluid.neighbours.of(i)) {
-            let offset = fluid.offset(xi, j as usize);
-            *g = fluid.mass[j as usize] * kernel.gradient(offset, offset.length());
-        }
+        let neighbours = fluid.neighbours.of(i);
+        fluid.for_each_four(i, |k, count, offset, distance| {
+            let [x, y, z] = kernel.gradients(offset, distance);
+            for lane in 0..count {
+                row[k + lane] = fluid.mass[neighbours[k + lane] as usize] * Vec3::new(x[lane], y[lane], z[lane]);
+            }
+        });
     });
     boundary.neighbours.rows_mut(&mut scratch.wall_gradient).into_par_iter().for_each(|(i, row)| {
         let xi = fluid.position[i];

@@ -1,7 +1,9 @@
 //! SPH smoothing kernels in 3-D, parameterised by their support radius (the distance at which
 //! they vanish), which is 2 × particle_spacing throughout the solver.
 
-use glam::Vec3;
+use std::ops::{Add, Mul, Sub};
+
+use glam::{Vec3, Vec4};
 
 use crate::scene::KernelKind;
 
@@ -39,18 +41,9 @@ impl Kernel {
             return 0.0;
         }
         let shape = match self.kind {
-            KernelKind::Wendland => {
-                let t = 1.0 - q;
-                t * t * t * t * (1.0 + 4.0 * q)
-            }
-            KernelKind::Cubic => {
-                if q <= 0.5 {
-                    6.0 * (q * q * q - q * q) + 1.0
-                } else {
-                    let t = 1.0 - q;
-                    2.0 * t * t * t
-                }
-            }
+            KernelKind::Wendland => wendland_value(q),
+            KernelKind::Cubic if q <= 0.5 => cubic_inner_value(q),
+            KernelKind::Cubic => cubic_outer_value(q),
         };
         self.normalisation * shape
     }
@@ -63,20 +56,34 @@ impl Kernel {
             return 0.0;
         }
         let shape = match self.kind {
-            KernelKind::Wendland => {
-                let t = 1.0 - q;
-                -20.0 * q * t * t * t
-            }
-            KernelKind::Cubic => {
-                if q <= 0.5 {
-                    18.0 * q * q - 12.0 * q
-                } else {
-                    let t = 1.0 - q;
-                    -6.0 * t * t
-                }
-            }
+            KernelKind::Wendland => wendland_slope(q),
+            KernelKind::Cubic if q <= 0.5 => cubic_inner_slope(q),
+            KernelKind::Cubic => cubic_outer_slope(q),
         };
         self.normalisation * shape / self.support_radius
+    }
+
+    /// [`Kernel::value`] at four distances (lanes), each lane the same value as the scalar one.
+    #[inline]
+    pub fn values(&self, distance: Vec4) -> Vec4 {
+        let q = distance / Vec4::splat(self.support_radius);
+        let shape = match self.kind {
+            KernelKind::Wendland => wendland_value(q),
+            KernelKind::Cubic => Vec4::select(q.cmple(Vec4::splat(0.5)), cubic_inner_value(q), cubic_outer_value(q)),
+        };
+        Vec4::select(q.cmpge(Vec4::ONE), Vec4::ZERO, Vec4::splat(self.normalisation) * shape)
+    }
+
+    /// [`Kernel::derivative`] at four distances (lanes), each lane the same value as the scalar one.
+    #[inline]
+    pub fn derivatives(&self, distance: Vec4) -> Vec4 {
+        let q = distance / Vec4::splat(self.support_radius);
+        let shape = match self.kind {
+            KernelKind::Wendland => wendland_slope(q),
+            KernelKind::Cubic => Vec4::select(q.cmple(Vec4::splat(0.5)), cubic_inner_slope(q), cubic_outer_slope(q)),
+        };
+        let slope = Vec4::splat(self.normalisation) * shape / Vec4::splat(self.support_radius);
+        Vec4::select(q.cmpge(Vec4::ONE), Vec4::ZERO, slope)
     }
 
     /// ∇ᵢW(xᵢ − xⱼ) for `offset` = xᵢ − xⱼ at `distance` = |offset|; zero at zero distance.
@@ -86,6 +93,15 @@ impl Kernel {
             return Vec3::ZERO;
         }
         offset * (self.derivative(distance) / distance)
+    }
+
+    /// [`Kernel::gradient`] of four offsets, given as their x, y and z components in four lanes,
+    /// at their distances: each lane the same vector as the scalar one.
+    #[inline]
+    pub fn gradients(&self, offset: [Vec4; 3], distance: Vec4) -> [Vec4; 3] {
+        let factor = self.derivatives(distance) / distance;
+        let at_zero = distance.cmple(Vec4::splat(f32::EPSILON * self.support_radius));
+        offset.map(|component| Vec4::select(at_zero, Vec4::ZERO, component * factor))
     }
 
     /// Σ over the offsets of a full cubic lattice of `particle_spacing` within the support (the
@@ -130,4 +146,64 @@ impl Kernel {
         });
         (volume * sum) as f32
     }
+}
+
+/// A distance or four (SIMD lanes): the kernels' polynomials are written once for both, so the
+/// lanes give the scalar kernels' values bit for bit (the same operations in the same order).
+trait Lanes: Copy + Add<Output = Self> + Sub<Output = Self> + Mul<Output = Self> {
+    fn splat(value: f32) -> Self;
+}
+
+impl Lanes for f32 {
+    #[inline]
+    fn splat(value: f32) -> Self {
+        value
+    }
+}
+
+impl Lanes for Vec4 {
+    #[inline]
+    fn splat(value: f32) -> Self {
+        Vec4::splat(value)
+    }
+}
+
+/// Wendland C2 shape (1 − q)⁴ (1 + 4q), q = r/H < 1.
+#[inline]
+fn wendland_value<T: Lanes>(q: T) -> T {
+    let t = T::splat(1.0) - q;
+    t * t * t * t * (T::splat(1.0) + T::splat(4.0) * q)
+}
+
+/// d/dq of [`wendland_value`]: −20 q (1 − q)³.
+#[inline]
+fn wendland_slope<T: Lanes>(q: T) -> T {
+    let t = T::splat(1.0) - q;
+    T::splat(-20.0) * q * t * t * t
+}
+
+/// Cubic B-spline shape for q ≤ 1/2: 6 (q³ − q²) + 1.
+#[inline]
+fn cubic_inner_value<T: Lanes>(q: T) -> T {
+    T::splat(6.0) * (q * q * q - q * q) + T::splat(1.0)
+}
+
+/// Cubic B-spline shape for 1/2 < q < 1: 2 (1 − q)³.
+#[inline]
+fn cubic_outer_value<T: Lanes>(q: T) -> T {
+    let t = T::splat(1.0) - q;
+    T::splat(2.0) * t * t * t
+}
+
+/// d/dq of [`cubic_inner_value`]: 18 q² − 12 q.
+#[inline]
+fn cubic_inner_slope<T: Lanes>(q: T) -> T {
+    T::splat(18.0) * q * q - T::splat(12.0) * q
+}
+
+/// d/dq of [`cubic_outer_value`]: −6 (1 − q)².
+#[inline]
+fn cubic_outer_slope<T: Lanes>(q: T) -> T {
+    let t = T::splat(1.0) - q;
+    T::splat(-6.0) * t * t
 }

@@ -1,7 +1,7 @@
 //! Read-only views that the pair loops of the stages take, so each stage's inputs are explicit
 //! without long argument lists.
 
-use glam::Vec3;
+use glam::{Vec3, Vec4};
 
 use super::domain::Periodicity;
 use super::kernel::Kernel;
@@ -67,6 +67,26 @@ impl FluidView<'_> {
     #[inline]
     pub fn offset(&self, xi: Vec3, j: usize) -> Vec3 {
         self.periodicity.minimum_image(xi - self.position[j])
+    }
+
+    /// Calls `visit(k, count, offset, distance)` for the neighbours of particle `i` in list
+    /// order, four at a time: places k..k + count of the row (`count` < 4 only in the last
+    /// block), their offsets xᵢ − xⱼ (nearest image) as x, y and z lanes, and their distances.
+    /// Lanes past `count` hold an offset of one support radius, where the kernel vanishes. Each
+    /// lane holds the scalar path's value bit for bit, so a stage can take the kernel four pairs
+    /// at a time ([`Kernel::values`], [`Kernel::gradients`]) and keep its sums.
+    #[inline]
+    pub fn for_each_four(&self, i: usize, mut visit: impl FnMut(usize, usize, [Vec4; 3], Vec4)) {
+        let xi = self.position[i];
+        let pad = Vec3::new(self.kernel.support_radius(), 0.0, 0.0);
+        for (block, neighbours) in self.neighbours.of(i).chunks(4).enumerate() {
+            let lane = |l: usize| neighbours.get(l).map_or(pad, |&j| self.offset(xi, j as usize));
+            let (a, b, c, d) = (lane(0), lane(1), lane(2), lane(3));
+            let offset = [Vec4::new(a.x, b.x, c.x, d.x), Vec4::new(a.y, b.y, c.y, d.y), Vec4::new(a.z, b.z, c.z, d.z)];
+            let squared = offset[0] * offset[0] + offset[1] * offset[1] + offset[2] * offset[2];
+            let distance = Vec4::from_array(squared.to_array().map(f32::sqrt));
+            visit(4 * block, neighbours.len(), offset, distance);
+        }
     }
 
     /// xᵢ − x_b for a boundary particle at `boundary_position`, through the nearest image.
