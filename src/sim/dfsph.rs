@@ -417,11 +417,10 @@ fn correct(pairs: Pairs<'_>, kappa: &[f32], wall_gain: &[f32], fixed: &[bool], d
         let wall_ki = if wall_gain.is_empty() { ki } else { wall_gain[i] * ki };
         let mut push = Vec3::ZERO;
         for (g, &j) in fluid.neighbours.row(fluid_gradient, i).iter().zip(fluid.neighbours.of(i)) {
-            let kj = kappa[j as usize];
-            if ki != 0.0 || kj != 0.0 {
-                let ratio = fluid.mass_ratio(i, j as usize);
-                push += (ratio * ki + kj / ratio) * *g;
-            }
+            // Unconditional: a pair with both κ zero adds a signed zero to a sum that starts at
+            // +0, which leaves it as it was, bit for bit, without a branch to mispredict.
+            let ratio = fluid.mass_ratio(i, j as usize);
+            push += (ratio * ki + kappa[j as usize] / ratio) * *g;
         }
         if ki != 0.0 {
             push += wall_ki * boundary.neighbours.row(wall_gradient, i).iter().copied().sum::<Vec3>();
