@@ -9,7 +9,7 @@
 //! keeps every temperature inside its neighbours' range (the maximum principle) while
 //! dt Σⱼ wᵢⱼ ≤ 1: the step limit reported here.
 
-use glam::Vec3;
+use glam::{Vec3, Vec4};
 use rayon::prelude::*;
 
 use super::kernel::Kernel;
@@ -103,12 +103,34 @@ pub fn conduction_shape(kernel: &Kernel, offset: Vec3, regularisation: f32, latt
     -f64::from(kernel.derivative(distance) * distance / (distance_squared + regularisation)) / f64::from(lattice_response)
 }
 
-/// Conductance Gᵢⱼ = Vᵢ Vⱼ · 4kᵢkⱼ/(kᵢ + kⱼ) · shape between two particles, W/K: symmetric in
-/// i and j, so the pair flux Gᵢⱼ (Tⱼ − Tᵢ) is antisymmetric and conserves heat.
+/// [`conduction_shape`] of four offsets, given as x, y and z lanes, at their distances: each
+/// lane the scalar value bit for bit.
 #[inline]
-pub fn pair_conductance(volume_i: f64, volume_j: f64, conductivity_i: f64, conductivity_j: f64, shape: f64) -> f64 {
-    let factor = if conductivity_i + conductivity_j > 0.0 { 4.0 * conductivity_i * conductivity_j / (conductivity_i + conductivity_j) } else { 0.0 };
-    volume_i * volume_j * factor * shape
+pub fn conduction_shapes(kernel: &Kernel, offset: [Vec4; 3], distance: Vec4, regularisation: f32, lattice_response: f32) -> [f64; 4] {
+    let distance_squared = offset[0] * offset[0] + offset[1] * offset[1] + offset[2] * offset[2];
+    let shape = kernel.derivatives(distance) * distance / (distance_squared + Vec4::splat(regularisation));
+    shape.to_array().map(|s| -f64::from(s) / f64::from(lattice_response))
+}
+
+/// 4kᵢkⱼ/(kᵢ + kⱼ), W/(m·K): twice the harmonic mean of two conductivities (0 if both are 0).
+#[inline]
+pub fn harmonic_conductivity(conductivity_i: f64, conductivity_j: f64) -> f64 {
+    if conductivity_i + conductivity_j > 0.0 { 4.0 * conductivity_i * conductivity_j / (conductivity_i + conductivity_j) } else { 0.0 }
+}
+
+/// [`harmonic_conductivity`] of every pair of `materials`, row-major: the pair loops look a
+/// pair's value up instead of dividing per pair (a scene has a few materials).
+pub fn harmonic_conductivities(materials: &[Material]) -> Vec<f64> {
+    let conductivity = |m: &Material| m.properties.conductivity;
+    materials.iter().flat_map(|a| materials.iter().map(move |b| harmonic_conductivity(conductivity(a), conductivity(b)))).collect()
+}
+
+/// Conductance Gᵢⱼ = Vᵢ Vⱼ · 4kᵢkⱼ/(kᵢ + kⱼ) · shape between two particles, W/K, given the pair's
+/// [`harmonic_conductivity`]: symmetric in i and j, so the pair flux Gᵢⱼ (Tⱼ − Tᵢ) is
+/// antisymmetric and conserves heat.
+#[inline]
+pub fn pair_conductance(volume_i: f64, volume_j: f64, harmonic_conductivity: f64, shape: f64) -> f64 {
+    volume_i * volume_j * harmonic_conductivity * shape
 }
 
 /// Conductance between a particle and a fixed-temperature collider particle, W/K. The collider
@@ -141,6 +163,7 @@ pub fn heating_rate(
     let kernel = fluid.kernel;
     let regularisation = PAIR_REGULARISATION * terms.smoothing_length_squared;
     let exchanges_with_air = terms.surface_transfer > 0.0;
+    let harmonic = harmonic_conductivities(terms.materials);
     rate.par_iter_mut()
         .zip(external_power.par_iter_mut())
         .enumerate()
@@ -154,14 +177,18 @@ pub fn heating_rate(
             // Power into particle i (W) and its diagonal weight Σ wᵢⱼ · (mᵢ cᵢ).
             let mut internal = 0.0f64;
             let mut diagonal = 0.0f64;
-            for &j in fluid.neighbours.of(i) {
-                let j = j as usize;
-                let kj = terms.materials[terms.material[j] as usize].properties.conductivity;
-                let volume_j = f64::from(fluid.mass[j] / terms.density[j]);
-                let conductance = pair_conductance(volume_i, volume_j, ki, kj, conduction_shape(kernel, fluid.offset(xi, j), regularisation, terms.lattice_response));
-                internal += conductance * (temperature[j] - ti);
-                diagonal += conductance;
-            }
+            let harmonic = &harmonic[terms.material[i] as usize * terms.materials.len()..];
+            let neighbours = fluid.neighbours.of(i);
+            fluid.for_each_four(i, |k, count, offset, distance| {
+                let shapes = conduction_shapes(kernel, offset, distance, regularisation, terms.lattice_response);
+                for (lane, &shape) in shapes.iter().enumerate().take(count) {
+                    let j = neighbours[k + lane] as usize;
+                    let volume_j = f64::from(fluid.mass[j] / terms.density[j]);
+                    let conductance = pair_conductance(volume_i, volume_j, harmonic[terms.material[j] as usize], shape);
+                    internal += conductance * (temperature[j] - ti);
+                    diagonal += conductance;
+                }
+            });
             let mut external = 0.0f64;
             for &b in boundary.neighbours.of(i) {
                 let b = b as usize;

@@ -84,6 +84,7 @@ fn assemble(fluid: FluidView<'_>, boundary: BoundaryView<'_>, terms: HeatTerms<'
     for v in [&mut scratch.external_conductance, &mut scratch.external_source, &mut scratch.capacity] {
         v.resize(n, 0.0);
     }
+    let harmonic = heat::harmonic_conductivities(terms.materials);
     let mut rows = Vec::with_capacity(n);
     let mut rest = scratch.pair_conductance.as_mut_slice();
     for w in fluid.neighbours.offsets.windows(2) {
@@ -101,12 +102,16 @@ fn assemble(fluid: FluidView<'_>, boundary: BoundaryView<'_>, terms: HeatTerms<'
             let material = &terms.materials[terms.material[i] as usize];
             let ki = material.properties.conductivity;
             let volume_i = f64::from(fluid.mass[i] / terms.density[i]);
-            for (g, &j) in row.iter_mut().zip(fluid.neighbours.of(i)) {
-                let j = j as usize;
-                let kj = terms.materials[terms.material[j] as usize].properties.conductivity;
-                let volume_j = f64::from(fluid.mass[j] / terms.density[j]);
-                *g = heat::pair_conductance(volume_i, volume_j, ki, kj, heat::conduction_shape(kernel, fluid.offset(xi, j), regularisation, terms.lattice_response));
-            }
+            let harmonic = &harmonic[terms.material[i] as usize * terms.materials.len()..];
+            let neighbours = fluid.neighbours.of(i);
+            fluid.for_each_four(i, |k, count, offset, distance| {
+                let shapes = heat::conduction_shapes(kernel, offset, distance, regularisation, terms.lattice_response);
+                for (lane, &shape) in shapes.iter().enumerate().take(count) {
+                    let j = neighbours[k + lane] as usize;
+                    let volume_j = f64::from(fluid.mass[j] / terms.density[j]);
+                    row[k + lane] = heat::pair_conductance(volume_i, volume_j, harmonic[terms.material[j] as usize], shape);
+                }
+            });
             let (mut conductance, mut source) = (0.0f64, 0.0f64);
             for &b in boundary.neighbours.of(i) {
                 let b = b as usize;

@@ -60,14 +60,17 @@ pub fn compute_strain_rate(
         let vi = velocity[i];
         let mut gradient = Mat3::ZERO;
         let mut correction = Mat3::ZERO;
-        for &j in fluid.neighbours.of(i) {
-            let j = j as usize;
-            let offset = fluid.offset(xi, j);
-            let grad_w = kernel.gradient(offset, offset.length());
-            let volume = fluid.mass[j] / density[j];
-            gradient += outer(volume * (velocity[j] - vi), grad_w);
-            correction += outer(-volume * offset, grad_w);
-        }
+        let neighbours = fluid.neighbours.of(i);
+        fluid.for_each_four(i, |k, count, offset, distance| {
+            let [x, y, z] = kernel.gradients(offset, distance);
+            for lane in 0..count {
+                let j = neighbours[k + lane] as usize;
+                let grad_w = Vec3::new(x[lane], y[lane], z[lane]);
+                let volume = fluid.mass[j] / density[j];
+                gradient += outer(volume * (velocity[j] - vi), grad_w);
+                correction += outer(-volume * Vec3::new(offset[0][lane], offset[1][lane], offset[2][lane]), grad_w);
+            }
+        });
         for &b in boundary.neighbours.of(i) {
             let offset = fluid.wall_offset(xi, boundary.position[b as usize]);
             let grad_w = kernel.gradient(offset, offset.length());
