@@ -15,7 +15,7 @@
 use glam::{Mat3, Vec3};
 use rayon::prelude::*;
 
-use super::sum::ordered_sum;
+use super::sum::{CHUNK as SUM_CHUNK, ordered_sum};
 use super::view::{BoundaryView, FluidView};
 use super::viscosity::ViscousTerms;
 use crate::scene::ViscousOperator;
@@ -202,6 +202,41 @@ fn dot(mass: &[f32], a: &[Vec3], b: &[Vec3]) -> f64 {
     ordered_sum(a.len(), |i| f64::from(mass[i]) * f64::from(a[i].dot(b[i])))
 }
 
+/// What one CG update reads: the step length α, the masses, the search direction d, its product
+/// (I − dt A) d, and the block-Jacobi inverses.
+struct Update<'a> {
+    alpha: f32,
+    mass: &'a [f32],
+    direction: &'a [Vec3],
+    product: &'a [Vec3],
+    block_inverse: &'a [Mat3],
+}
+
+/// One pass of a CG iteration: v += α d, r −= α (I − dt A) d, z = B⁻¹ r; returns (r·z, r·r)
+/// mass-weighted. The sums are [`dot`]'s, chunk for chunk and term for term ([`ordered_sum`]'s
+/// chunks, each folded from −0 as `Iterator::sum` folds), so fusing the four passes into one
+/// changes no bit.
+fn update(step: Update<'_>, velocity: &mut [Vec3], residual: &mut [Vec3], preconditioned: &mut [Vec3]) -> (f64, f64) {
+    let Update { alpha, mass, direction, product, block_inverse } = step;
+    let chunks = velocity.par_chunks_mut(SUM_CHUNK).zip(residual.par_chunks_mut(SUM_CHUNK)).zip(preconditioned.par_chunks_mut(SUM_CHUNK));
+    let partial: Vec<(f64, f64)> = chunks
+        .enumerate()
+        .map(|(chunk, ((v, r), z))| {
+            let (mut rz, mut rr) = (-0.0f64, -0.0f64);
+            for k in 0..v.len() {
+                let i = chunk * SUM_CHUNK + k;
+                v[k] += alpha * direction[i];
+                r[k] -= alpha * product[i];
+                z[k] = block_inverse[i] * r[k];
+                rz += f64::from(mass[i]) * f64::from(r[k].dot(z[k]));
+                rr += f64::from(mass[i]) * f64::from(r[k].dot(r[k]));
+            }
+            (rz, rr)
+        })
+        .collect();
+    (partial.iter().map(|p| p.0).sum(), partial.iter().map(|p| p.1).sum())
+}
+
 /// Step size and stopping rule of a solve.
 #[derive(Debug, Clone, Copy)]
 pub struct SolveControl {
@@ -274,14 +309,11 @@ pub fn solve(
             break;
         }
         let alpha = (rz / curvature) as f32;
-        velocity.par_iter_mut().zip(direction.par_iter()).for_each(|(v, d)| *v += alpha * *d);
-        residual.par_iter_mut().zip(product.par_iter()).for_each(|(r, p)| *r -= alpha * *p);
-        preconditioned.par_iter_mut().enumerate().for_each(|(i, z)| *z = block_inverse[i] * residual[i]);
-        let rz_next = dot(mass, residual, preconditioned);
+        let (rz_next, residual_squared) = update(Update { alpha, mass, direction, product, block_inverse }, velocity, residual, preconditioned);
         let beta = (rz_next / rz) as f32;
         rz = rz_next;
         direction.par_iter_mut().zip(preconditioned.par_iter()).for_each(|(d, z)| *d = *z + beta * *d);
-        residual_norm = dot(mass, residual, residual).sqrt();
+        residual_norm = residual_squared.sqrt();
         iterations += 1;
     }
     SolveReport { iterations, relative_residual: residual_norm / rhs_norm }

@@ -8,7 +8,7 @@
 use rayon::prelude::*;
 
 /// Indices per chunk: large enough that a chunk outweighs its task, small enough to balance.
-const CHUNK: usize = 4096;
+pub const CHUNK: usize = 4096;
 
 /// Σ term(i) over `0..len`, in f64.
 pub fn ordered_sum(len: usize, term: impl Fn(usize) -> f64 + Sync) -> f64 {
