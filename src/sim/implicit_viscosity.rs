@@ -143,10 +143,16 @@ fn apply(fluid: FluidView<'_>, boundary: BoundaryView<'_>, terms: ViscousTerms<'
         let xi = fluid.position[i];
         let vi = v[i];
         let mut acceleration = Vec3::ZERO;
-        let start = fluid.neighbours.offsets[i] as usize;
-        for (k, &j) in fluid.neighbours.of(i).iter().enumerate() {
-            let j = j as usize;
-            acceleration += pair_acceleration(strain, weights.0[start + k], vi, v[j], fluid.offset(xi, j));
+        let pairs = fluid.neighbours.of(i).iter().zip(fluid.neighbours.row(weights.0, i));
+        if strain {
+            // The strain operator's pair term has no offset: the positions are not read.
+            for (&j, &w) in pairs {
+                acceleration += pair_acceleration(true, w, vi, v[j as usize], Vec3::ZERO);
+            }
+        } else {
+            for (&j, &w) in pairs {
+                acceleration += pair_acceleration(false, w, vi, v[j as usize], fluid.offset(xi, j as usize));
+            }
         }
         let start = boundary.neighbours.offsets[i] as usize;
         for (k, &b) in boundary.neighbours.of(i).iter().enumerate() {
