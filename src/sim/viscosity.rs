@@ -20,7 +20,7 @@
 //!   the nearest lattice neighbours carry no shear along their axis: it transmits shear along
 //!   the lattice axes at 0.57 ν and along the body diagonals at 1.19 ν.
 
-use glam::{Mat3, Vec3};
+use glam::{Mat3, Vec3, Vec4};
 use rayon::prelude::*;
 
 use super::kernel::Kernel;
@@ -190,6 +190,26 @@ impl ViscousTerms<'_> {
             }
             ViscousOperator::Weiler => LAPLACIAN_FACTOR / self.density[i] * volume * eta * slope / distance / (distance_squared + regularisation),
         }
+    }
+
+    /// [`Self::fluid_pair_weight`] of `i`'s fluid neighbours `neighbours` (up to four, as lanes; 0
+    /// in the lanes past them) at the offsets and distances [`FluidView::for_each_four`] gives:
+    /// each lane the scalar weight bit for bit (the same operations in the same order).
+    #[inline]
+    pub fn fluid_pair_weights(&self, fluid: FluidView<'_>, i: usize, neighbours: &[u32], offset: [Vec4; 3], distance: Vec4) -> Vec4 {
+        let lanes = |value: &dyn Fn(usize) -> f32| Vec4::from_array([0, 1, 2, 3].map(|l| neighbours.get(l).map_or(0.0, |&j| value(j as usize))));
+        let eta = lanes(&|j| pair_mean(self.viscosity[i], self.viscosity[j]));
+        let volume = lanes(&|j| fluid.mass[j] / self.density[j]);
+        let distance_squared = offset[0] * offset[0] + offset[1] * offset[1] + offset[2] * offset[2];
+        let regularisation = Vec4::splat(PAIR_REGULARISATION * self.smoothing_length_squared);
+        let slope = fluid.kernel.derivatives(distance);
+        let weight = match self.operator {
+            ViscousOperator::Strain => {
+                Vec4::splat(-4.0 / (self.lattice_response * self.density[i])) * volume * eta * slope * distance / (distance_squared + regularisation)
+            }
+            ViscousOperator::Weiler => Vec4::splat(LAPLACIAN_FACTOR / self.density[i]) * volume * eta * slope / distance / (distance_squared + regularisation),
+        };
+        Vec4::select(distance.cmple(Vec4::ZERO) | eta.cmpeq(Vec4::ZERO), Vec4::ZERO, weight)
     }
 
     /// [`Self::pair_weight`] of `i`'s fluid neighbour `j` at `offset`: Vⱼ = mⱼ/ρⱼ and the pair's
