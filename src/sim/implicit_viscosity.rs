@@ -75,12 +75,19 @@ fn pair_weights(fluid: FluidView<'_>, boundary: BoundaryView<'_>, terms: Viscous
     wall.resize(boundary.neighbours.indices.len(), 0.0);
     fluid.neighbours.rows_mut(pair).into_par_iter().for_each(|(i, row)| {
         let neighbours = fluid.neighbours.of(i);
-        fluid.for_each_four(i, |k, count, offset, distance| {
-            let weights = terms.fluid_pair_weights(fluid, i, &neighbours[k..k + count], offset, distance);
-            for lane in 0..count {
-                row[k + lane] = if terms.both_rigid(i, neighbours[k + lane] as usize) { 0.0 } else { weights[lane] };
+        if terms.is_rigid(i) {
+            // Most pairs of a rigid row are inside its body, with no weight: one pair at a time.
+            let xi = fluid.position[i];
+            for (w, &j) in row.iter_mut().zip(neighbours) {
+                let j = j as usize;
+                *w = if terms.both_rigid(i, j) { 0.0 } else { terms.fluid_pair_weight(fluid, i, j, fluid.offset(xi, j)) };
             }
-        });
+        } else {
+            fluid.for_each_four(i, |k, count, offset, distance| {
+                let weights = terms.fluid_pair_weights(fluid, i, &neighbours[k..k + count], offset, distance);
+                row[k..k + count].copy_from_slice(&weights.to_array()[..count]);
+            });
+        }
     });
     boundary.neighbours.rows_mut(wall).into_par_iter().for_each(|(i, row)| {
         let xi = fluid.position[i];

@@ -91,6 +91,12 @@ pub fn compute_strain_rate(
     });
 }
 
+/// `value(j)` of up to four neighbours `neighbours` as lanes, 0 past them.
+#[inline]
+fn lanes(neighbours: &[u32], value: impl Fn(usize) -> f32) -> Vec4 {
+    Vec4::from_array([0, 1, 2, 3].map(|l| neighbours.get(l).map_or(0.0, |&j| value(j as usize))))
+}
+
 /// a ⊗ b: the matrix with entries aᵣ b_c.
 #[inline]
 fn outer(a: Vec3, b: Vec3) -> Mat3 {
@@ -197,9 +203,8 @@ impl ViscousTerms<'_> {
     /// each lane the scalar weight bit for bit (the same operations in the same order).
     #[inline]
     pub fn fluid_pair_weights(&self, fluid: FluidView<'_>, i: usize, neighbours: &[u32], offset: [Vec4; 3], distance: Vec4) -> Vec4 {
-        let lanes = |value: &dyn Fn(usize) -> f32| Vec4::from_array([0, 1, 2, 3].map(|l| neighbours.get(l).map_or(0.0, |&j| value(j as usize))));
-        let eta = lanes(&|j| pair_mean(self.viscosity[i], self.viscosity[j]));
-        let volume = lanes(&|j| fluid.mass[j] / self.density[j]);
+        let eta = lanes(neighbours, |j| pair_mean(self.viscosity[i], self.viscosity[j]));
+        let volume = lanes(neighbours, |j| fluid.mass[j] / self.density[j]);
         let distance_squared = offset[0] * offset[0] + offset[1] * offset[1] + offset[2] * offset[2];
         let regularisation = Vec4::splat(PAIR_REGULARISATION * self.smoothing_length_squared);
         let slope = fluid.kernel.derivatives(distance);
