@@ -184,17 +184,19 @@ impl Candidates {
     #[inline]
     fn within(&self, query: Vec3, radius_squared: f32, skip: Option<u32>, out: &mut Vec<u32>) {
         let (qx, qy, qz, reach) = (Vec4::splat(query.x), Vec4::splat(query.y), Vec4::splat(query.z), Vec4::splat(radius_squared));
-        for block in (0..self.x.len()).step_by(LANES) {
-            let lanes = |half: usize| {
-                let at = block + 4 * half;
-                let (dx, dy, dz) = (Vec4::from_slice(&self.x[at..]) - qx, Vec4::from_slice(&self.y[at..]) - qy, Vec4::from_slice(&self.z[at..]) - qz);
+        // u32::MAX, the padding's index, is never a neighbour: the padding is out of reach.
+        let skip = skip.unwrap_or(u32::MAX);
+        let columns = self.x.chunks_exact(LANES).zip(self.y.chunks_exact(LANES)).zip(self.z.chunks_exact(LANES));
+        for (((x, y), z), index) in columns.zip(self.index.chunks_exact(LANES)) {
+            let lanes = |at: usize| {
+                let (dx, dy, dz) = (Vec4::from_slice(&x[at..]) - qx, Vec4::from_slice(&y[at..]) - qy, Vec4::from_slice(&z[at..]) - qz);
                 (dx * dx + dy * dy + dz * dz).cmplt(reach).bitmask()
             };
-            let mut inside = lanes(0) | lanes(1) << 4;
+            let mut inside = lanes(0) | lanes(4) << 4;
             while inside != 0 {
-                let j = self.index[block + inside.trailing_zeros() as usize];
+                let j = index[inside.trailing_zeros() as usize];
                 inside &= inside - 1;
-                if Some(j) != skip {
+                if j != skip {
                     out.push(j);
                 }
             }
