@@ -12,7 +12,7 @@
 use glam::{Vec3, Vec4};
 use rayon::prelude::*;
 
-use super::kernel::Kernel;
+use super::kernel::{Kernel, Lanes};
 use super::material::Material;
 use super::view::{BoundaryView, FluidView};
 use super::viscosity::PAIR_REGULARISATION;
@@ -100,7 +100,13 @@ pub fn area_calibration(kernel: &super::kernel::Kernel, particle_spacing: f32) -
 pub fn conduction_shape(kernel: &Kernel, offset: Vec3, regularisation: f32, lattice_response: f32) -> f64 {
     let distance_squared = offset.length_squared();
     let distance = distance_squared.sqrt();
-    -f64::from(kernel.derivative(distance) * distance / (distance_squared + regularisation)) / f64::from(lattice_response)
+    -f64::from(shape_over_response(kernel.derivative(distance), distance, distance_squared, regularisation)) / f64::from(lattice_response)
+}
+
+/// W′(r) r/(r² + ε), the f32 part of [`conduction_shape`], for one pair or four lanes.
+#[inline]
+fn shape_over_response<T: Lanes>(slope: T, distance: T, distance_squared: T, regularisation: f32) -> T {
+    slope * distance / (distance_squared + T::splat(regularisation))
 }
 
 /// [`conduction_shape`] of four offsets, given as x, y and z lanes, at their distances: each
@@ -108,7 +114,7 @@ pub fn conduction_shape(kernel: &Kernel, offset: Vec3, regularisation: f32, latt
 #[inline]
 pub fn conduction_shapes(kernel: &Kernel, offset: [Vec4; 3], distance: Vec4, regularisation: f32, lattice_response: f32) -> [f64; 4] {
     let distance_squared = offset[0] * offset[0] + offset[1] * offset[1] + offset[2] * offset[2];
-    let shape = kernel.derivatives(distance) * distance / (distance_squared + Vec4::splat(regularisation));
+    let shape = shape_over_response(kernel.derivatives(distance), distance, distance_squared, regularisation);
     shape.to_array().map(|s| -f64::from(s) / f64::from(lattice_response))
 }
 

@@ -1,7 +1,7 @@
 //! SPH smoothing kernels in 3-D, parameterised by their support radius (the distance at which
 //! they vanish), which is 2 × particle_spacing throughout the solver.
 
-use std::ops::{Add, Mul, Sub};
+use std::ops::{Add, Div, Mul, Sub};
 
 use glam::{Vec3, Vec4};
 
@@ -148,9 +148,10 @@ impl Kernel {
     }
 }
 
-/// A distance or four (SIMD lanes): the kernels' polynomials are written once for both, so the
-/// lanes give the scalar kernels' values bit for bit (the same operations in the same order).
-trait Lanes: Copy + Add<Output = Self> + Sub<Output = Self> + Mul<Output = Self> {
+/// A distance or four (SIMD lanes): the kernels' polynomials, and the pair formulas built on them
+/// (the conduction shape, the viscous pair weight), are written once for both, so the lanes give
+/// the scalar values bit for bit (the same operations in the same order).
+pub(crate) trait Lanes: Copy + Add<Output = Self> + Sub<Output = Self> + Mul<Output = Self> + Div<Output = Self> {
     fn splat(value: f32) -> Self;
 }
 

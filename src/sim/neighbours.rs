@@ -2,8 +2,8 @@
 //!
 //! Particles are bucketed by cell with a sort, and cells are found through an open-addressing
 //! table, so the grid costs memory only for occupied cells however far particles spread. Lists
-//! are built per particle in parallel and concatenated in particle order: the result does not
-//! depend on the thread count.
+//! are built in parallel (per query cell, or per query) and put in particle order: the result
+//! does not depend on the thread count or on how the queries were grouped.
 
 use std::ops::Range;
 

@@ -23,7 +23,7 @@
 use glam::{Mat3, Vec3, Vec4};
 use rayon::prelude::*;
 
-use super::kernel::Kernel;
+use super::kernel::{Kernel, Lanes};
 use super::material::Material;
 use crate::scene::ViscousOperator;
 use super::no_slip::NoSlipWall;
@@ -188,13 +188,19 @@ impl ViscousTerms<'_> {
         if distance <= 0.0 || eta == 0.0 {
             return 0.0;
         }
-        let regularisation = PAIR_REGULARISATION * self.smoothing_length_squared;
-        let slope = kernel.derivative(distance);
+        self.weight_of(i, volume, eta, kernel.derivative(distance), distance, distance_squared)
+    }
+
+    /// The operator's pair weight from its parts ([`Self::pair_weight`]'s formulas), for one pair
+    /// or four lanes: written once, so the lanes are the scalar weights bit for bit.
+    #[inline]
+    fn weight_of<T: Lanes>(&self, i: usize, volume: T, eta: T, slope: T, distance: T, distance_squared: T) -> T {
+        let regularisation = T::splat(PAIR_REGULARISATION * self.smoothing_length_squared);
         match self.operator {
             ViscousOperator::Strain => {
-                -4.0 / (self.lattice_response * self.density[i]) * volume * eta * slope * distance / (distance_squared + regularisation)
+                T::splat(-4.0 / (self.lattice_response * self.density[i])) * volume * eta * slope * distance / (distance_squared + regularisation)
             }
-            ViscousOperator::Weiler => LAPLACIAN_FACTOR / self.density[i] * volume * eta * slope / distance / (distance_squared + regularisation),
+            ViscousOperator::Weiler => T::splat(LAPLACIAN_FACTOR / self.density[i]) * volume * eta * slope / distance / (distance_squared + regularisation),
         }
     }
 
@@ -206,14 +212,7 @@ impl ViscousTerms<'_> {
         let eta = lanes(neighbours, |j| pair_mean(self.viscosity[i], self.viscosity[j]));
         let volume = lanes(neighbours, |j| fluid.mass[j] / self.density[j]);
         let distance_squared = offset[0] * offset[0] + offset[1] * offset[1] + offset[2] * offset[2];
-        let regularisation = Vec4::splat(PAIR_REGULARISATION * self.smoothing_length_squared);
-        let slope = fluid.kernel.derivatives(distance);
-        let weight = match self.operator {
-            ViscousOperator::Strain => {
-                Vec4::splat(-4.0 / (self.lattice_response * self.density[i])) * volume * eta * slope * distance / (distance_squared + regularisation)
-            }
-            ViscousOperator::Weiler => Vec4::splat(LAPLACIAN_FACTOR / self.density[i]) * volume * eta * slope / distance / (distance_squared + regularisation),
-        };
+        let weight = self.weight_of(i, volume, eta, fluid.kernel.derivatives(distance), distance, distance_squared);
         Vec4::select(distance.cmple(Vec4::ZERO) | eta.cmpeq(Vec4::ZERO), Vec4::ZERO, weight)
     }
 
