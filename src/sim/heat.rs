@@ -54,11 +54,14 @@ pub fn exposed_area(i: usize, fluid: FluidView<'_>, boundary: BoundaryView<'_>, 
     let kernel = fluid.kernel;
     let xi = fluid.position[i];
     let mut colour_gradient = Vec3::ZERO;
-    for &j in fluid.neighbours.of(i) {
-        let j = j as usize;
-        let offset = fluid.offset(xi, j);
-        colour_gradient += fluid.mass[j] / density[j] * kernel.gradient(offset, offset.length());
-    }
+    let neighbours = fluid.neighbours.of(i);
+    fluid.for_each_four(i, |k, count, offset, distance| {
+        let [x, y, z] = kernel.gradients(offset, distance);
+        for lane in 0..count {
+            let j = neighbours[k + lane] as usize;
+            colour_gradient += fluid.mass[j] / density[j] * Vec3::new(x[lane], y[lane], z[lane]);
+        }
+    });
     for &b in boundary.neighbours.of(i) {
         let offset = fluid.wall_offset(xi, boundary.position[b as usize]);
         colour_gradient += boundary.volume[b as usize] * kernel.gradient(offset, offset.length());

@@ -12,7 +12,7 @@
 //! preconditioner is the inverse of the 3 × 3 diagonal blocks (block Jacobi); the initial guess
 //! is v* plus the previous step's viscous velocity change (warm start).
 
-use glam::{Mat3, Vec3};
+use glam::{Mat3, Vec3, Vec3A};
 use rayon::prelude::*;
 
 use super::sum::{CHUNK as SUM_CHUNK, ordered_sum};
@@ -110,12 +110,14 @@ fn shift_rhs(fluid: FluidView<'_>, terms: ViscousTerms<'_>, pair: &[f32], dt: f3
         let xi = fluid.position[i];
         let spin_i = terms.rotation[i];
         let start = fluid.neighbours.offsets[i] as usize;
-        let mut rotation_term = Vec3::ZERO;
+        // Sixteen-byte vectors: the same sum component by component.
+        let (spin_i, mut rotation_term) = (Vec3A::from(spin_i), Vec3A::ZERO);
         for (k, &j) in fluid.neighbours.of(i).iter().enumerate() {
             let j = j as usize;
-            rotation_term += pair[start + k] * (0.5 * (spin_i + terms.rotation[j])).cross(fluid.offset(xi, j));
+            let spin = 0.5 * (spin_i + Vec3A::from(terms.rotation[j]));
+            rotation_term += pair[start + k] * spin.cross(fluid.offset(xi, j).into());
         }
-        *o += dt * rotation_term;
+        *o += dt * Vec3::from(rotation_term);
     });
 }
 
@@ -154,10 +156,13 @@ fn apply(fluid: FluidView<'_>, boundary: BoundaryView<'_>, terms: ViscousTerms<'
         let mut acceleration = Vec3::ZERO;
         let pairs = fluid.neighbours.of(i).iter().zip(fluid.neighbours.row(weights.0, i));
         if strain {
-            // The strain operator's pair term has no offset: the positions are not read.
+            // The strain operator's pair term has no offset: the positions are not read. In
+            // sixteen-byte vectors, the same sum component by component.
+            let (vi, mut sum) = (Vec3A::from(vi), Vec3A::ZERO);
             for (&j, &w) in pairs {
-                acceleration += pair_acceleration(true, w, vi, v[j as usize], Vec3::ZERO);
+                sum += w * (Vec3A::from(v[j as usize]) - vi);
             }
+            acceleration = sum.into();
         } else {
             for (&j, &w) in pairs {
                 acceleration += pair_acceleration(false, w, vi, v[j as usize], fluid.offset(xi, j as usize));

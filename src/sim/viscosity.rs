@@ -20,7 +20,7 @@
 //!   the nearest lattice neighbours carry no shear along their axis: it transmits shear along
 //!   the lattice axes at 0.57 ν and along the body diagonals at 1.19 ν.
 
-use glam::{Mat3, Vec3, Vec4};
+use glam::{Mat3, Mat3A, Vec3, Vec3A, Vec4};
 use rayon::prelude::*;
 
 use super::kernel::{Kernel, Lanes};
@@ -58,26 +58,30 @@ pub fn compute_strain_rate(
     strain_rate.par_iter_mut().zip(rotation.par_iter_mut()).enumerate().for_each(|(i, (rate, spin))| {
         let xi = fluid.position[i];
         let vi = velocity[i];
-        let mut gradient = Mat3::ZERO;
-        let mut correction = Mat3::ZERO;
+        // Sixteen-byte columns: the sums are the scalar ones entry by entry, in fewer registers.
+        let vi_wide = Vec3A::from(vi);
+        let mut gradient = Mat3A::ZERO;
+        let mut correction = Mat3A::ZERO;
         let neighbours = fluid.neighbours.of(i);
         fluid.for_each_four(i, |k, count, offset, distance| {
             let [x, y, z] = kernel.gradients(offset, distance);
             for lane in 0..count {
                 let j = neighbours[k + lane] as usize;
-                let grad_w = Vec3::new(x[lane], y[lane], z[lane]);
+                let grad_w = Vec3A::new(x[lane], y[lane], z[lane]);
+                let offset = Vec3A::new(offset[0][lane], offset[1][lane], offset[2][lane]);
                 let volume = fluid.mass[j] / density[j];
-                gradient += outer(volume * (velocity[j] - vi), grad_w);
-                correction += outer(-volume * Vec3::new(offset[0][lane], offset[1][lane], offset[2][lane]), grad_w);
+                gradient += outer_wide(volume * (Vec3A::from(velocity[j]) - vi_wide), grad_w);
+                correction += outer_wide(-volume * offset, grad_w);
             }
         });
         for &b in boundary.neighbours.of(i) {
             let offset = fluid.wall_offset(xi, boundary.position[b as usize]);
             let grad_w = kernel.gradient(offset, offset.length());
             let volume = boundary.volume[b as usize];
-            gradient += outer(-volume * vi, grad_w);
-            correction += outer(-volume * offset, grad_w);
+            gradient += outer_wide(-volume * vi_wide, grad_w.into());
+            correction += outer_wide(-volume * Vec3A::from(offset), grad_w.into());
         }
+        let (mut gradient, correction) = (Mat3::from(gradient), Mat3::from(correction));
         let determinant = correction.determinant();
         if determinant.abs() > 0.1 {
             gradient *= correction.inverse();
@@ -94,7 +98,17 @@ pub fn compute_strain_rate(
 /// `value(j)` of up to four neighbours `neighbours` as lanes, 0 past them.
 #[inline]
 fn lanes(neighbours: &[u32], value: impl Fn(usize) -> f32) -> Vec4 {
-    Vec4::from_array([0, 1, 2, 3].map(|l| neighbours.get(l).map_or(0.0, |&j| value(j as usize))))
+    let mut out = [0.0; 4];
+    for (lane, &j) in out.iter_mut().zip(neighbours) {
+        *lane = value(j as usize);
+    }
+    Vec4::from_array(out)
+}
+
+/// [`outer`] in sixteen-byte columns.
+#[inline]
+fn outer_wide(a: Vec3A, b: Vec3A) -> Mat3A {
+    Mat3A::from_cols(a * b.x, a * b.y, a * b.z)
 }
 
 /// a ⊗ b: the matrix with entries aᵣ b_c.
@@ -310,8 +324,9 @@ fn viscous_sum(
 ) -> (Vec3, f32) {
     let xi = fluid.position[i];
     let vi = velocity[i];
-    let spin_i = terms.rotation_of(i);
-    let mut acceleration = Vec3::ZERO;
+    // Sixteen-byte vectors: the same sums component by component, in fewer instructions.
+    let (vi_wide, spin_i) = (Vec3A::from(vi), Vec3A::from(terms.rotation_of(i)));
+    let mut acceleration = Vec3A::ZERO;
     let mut weight = 0.0f32;
     for (k, &j) in fluid.neighbours.of(i).iter().enumerate() {
         let j = j as usize;
@@ -321,8 +336,11 @@ fn viscous_sum(
         let offset = fluid.offset(xi, j);
         let w = pair(k, j, offset);
         acceleration += match terms.operator {
-            ViscousOperator::Strain => w * (velocity[j] - vi + (0.5 * (spin_i + terms.rotation_of(j))).cross(offset)),
-            ViscousOperator::Weiler => w * (vi - velocity[j]).dot(offset) * offset,
+            ViscousOperator::Strain => {
+                let spin = 0.5 * (spin_i + Vec3A::from(terms.rotation_of(j)));
+                w * (Vec3A::from(velocity[j]) - vi_wide + spin.cross(offset.into()))
+            }
+            ViscousOperator::Weiler => Vec3A::from(w * (vi - velocity[j]).dot(offset) * offset),
         };
         weight += terms.diagonal_of(w, offset);
     }
@@ -335,8 +353,8 @@ fn viscous_sum(
         if w == 0.0 {
             continue;
         }
-        acceleration += terms.wall_drag(w, offset) * vi;
+        acceleration += Vec3A::from(terms.wall_drag(w, offset) * vi);
         weight += terms.diagonal_of(w, offset);
     }
-    (acceleration, weight)
+    (acceleration.into(), weight)
 }
