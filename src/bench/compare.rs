@@ -1,5 +1,5 @@
 //! The comparison scenes of `viscomelt bench` (issue 12): SPlisHSPlasH's `DamBreakModel` in
-//! Z-up terms with DFSPH and WCSPH, its viscous variants (ν = 1, 10, 100 m²/s with our implicit
+//! Z-up terms with DFSPH and WCSPH, with its own viscosity (ν = 0.01 m²/s), its viscous variants (ν = 1, 10, 100 m²/s with our implicit
 //! viscosity, where SPlisHSPlasH runs Weiler et al. 2018), and the demo bunny with its exports.
 //! Each is simulated over a fixed interval of simulated time, so that wall times compare with
 //! an anchor's run of the same scene.
@@ -9,6 +9,11 @@
 //! (40³ = 64,000 particles on our lattice, whose points sit half a spacing inside the block;
 //! SPlisHSPlasH fills the closed block with 39³ = 59,319), density 1000 kg/m³, dt up to 5 ms.
 //! The walls are free-slip here (`friction = 0`); SPlisHSPlasH's scene has no boundary viscosity.
+//! Its fluid is not inviscid: the scene file sets `viscosityMethod` 1 ("Standard viscosity",
+//! the pair Laplacian 10 ν Σⱼ Vⱼ (vᵢⱼ·xᵢⱼ)/(|xᵢⱼ|² + 0.01 h²) ∇Wᵢⱼ) with ν = 0.01 m²/s, which
+//! `dam_break_nu0_01` runs as η = 10 Pa·s through our default viscosity. `dam_break_dfsph` and
+//! `dam_break_wcsph` are water (η = 1e-3 Pa·s, inviscid at this spacing by `viscosity =
+//! "auto"`), to be compared with its scene run with `viscosityMethod` 0.
 
 use std::ops::ControlFlow;
 use std::time::Instant;
@@ -31,12 +36,23 @@ pub enum DamBreakPressure {
     Wcsph,
 }
 
-/// The dam-break scene at `particle_spacing` (0.025 m for the comparison), water of kinematic
-/// viscosity `kinematic_viscosity` (m²/s; `None`: water, η = 1e-3 Pa·s, explicit), for
-/// `simulated_seconds`.
+/// The fluid of a dam break and how its viscosity is integrated.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum DamBreakFluid {
+    /// Water, η = 1e-3 Pa·s, `viscosity = "auto"` (which leaves its viscous term out here).
+    Water,
+    /// Kinematic viscosity ν (m²/s) with the default `viscosity = "auto"`.
+    Viscous(f64),
+    /// Kinematic viscosity ν (m²/s) with `viscosity = "implicit"`.
+    Implicit(f64),
+}
+
+/// The dam-break scene at `particle_spacing` (0.025 m for the comparison) of `fluid` (density
+/// 1000 kg/m³), for `simulated_seconds`.
 pub fn dam_break_scene(
     pressure: DamBreakPressure,
-    kinematic_viscosity: Option<f64>,
+    fluid: DamBreakFluid,
     particle_spacing: f64,
     simulated_seconds: f64,
 ) -> Result<Scene, Error> {
@@ -46,9 +62,10 @@ pub fn dam_break_scene(
         DamBreakPressure::Dfsph => "dfsph",
         DamBreakPressure::Wcsph => "wcsph",
     };
-    let (consistency, viscosity) = match kinematic_viscosity {
-        Some(nu) => (1000.0 * nu, "implicit"),
-        None => (1.0e-3, "auto"),
+    let (consistency, viscosity) = match fluid {
+        DamBreakFluid::Water => (1.0e-3, "auto"),
+        DamBreakFluid::Viscous(nu) => (1000.0 * nu, "auto"),
+        DamBreakFluid::Implicit(nu) => (1000.0 * nu, "implicit"),
     };
     let text = format!(
         r#"
@@ -231,8 +248,9 @@ pub fn measure_demo(simulated_seconds: Option<f64>) -> Result<ComparisonResult, 
 }
 
 /// The comparison scenes by name, with their default simulated interval, s.
-pub const SCENES: [(&str, f64); 6] = [
+pub const SCENES: [(&str, f64); 7] = [
     ("dam_break_dfsph", 1.0),
+    ("dam_break_nu0_01", 1.0),
     ("dam_break_wcsph", 1.0),
     ("dam_break_nu1", 0.5),
     ("dam_break_nu10", 0.5),
@@ -248,11 +266,12 @@ pub fn run(name: &str, simulated_seconds: Option<f64>) -> Result<ComparisonResul
     let spacing = 0.025;
     let dam_break = |pressure, nu| -> Result<ComparisonResult, Error> { measure_simulation(name, &dam_break_scene(pressure, nu, spacing, time)?) };
     match name {
-        "dam_break_dfsph" => dam_break(DamBreakPressure::Dfsph, None),
-        "dam_break_wcsph" => dam_break(DamBreakPressure::Wcsph, None),
-        "dam_break_nu1" => dam_break(DamBreakPressure::Dfsph, Some(1.0)),
-        "dam_break_nu10" => dam_break(DamBreakPressure::Dfsph, Some(10.0)),
-        "dam_break_nu100" => dam_break(DamBreakPressure::Dfsph, Some(100.0)),
+        "dam_break_dfsph" => dam_break(DamBreakPressure::Dfsph, DamBreakFluid::Water),
+        "dam_break_nu0_01" => dam_break(DamBreakPressure::Dfsph, DamBreakFluid::Viscous(0.01)),
+        "dam_break_wcsph" => dam_break(DamBreakPressure::Wcsph, DamBreakFluid::Water),
+        "dam_break_nu1" => dam_break(DamBreakPressure::Dfsph, DamBreakFluid::Implicit(1.0)),
+        "dam_break_nu10" => dam_break(DamBreakPressure::Dfsph, DamBreakFluid::Implicit(10.0)),
+        "dam_break_nu100" => dam_break(DamBreakPressure::Dfsph, DamBreakFluid::Implicit(100.0)),
         _ => measure_demo(simulated_seconds),
     }
 }
