@@ -210,7 +210,7 @@ pub fn measure(name: &str, simulation: &mut Simulation, steps: u32) -> Result<Be
 pub struct BenchOptions {
     /// Steps measured per throughput scene and per size of the scale sweep (after two warm-up steps).
     pub steps: u32,
-    /// Only the scenes whose name contains this.
+    /// Only the scene of this name, or else the scenes whose name contains this.
     pub only: Option<String>,
     /// Simulated time of every comparison scene instead of its own interval, s.
     pub time: Option<f64>,
@@ -227,8 +227,8 @@ fn load_average() -> Option<[f64; 3]> {
     Some([values.next()??, values.next()??, values.next()??])
 }
 
-/// Runs the fixed benchmark scenes (those whose name contains `options.only`, if given), or the
-/// scale sweep.
+/// Runs the fixed benchmark scenes (the one named `options.only`, or else those whose name
+/// contains it, if given), or the scale sweep.
 pub fn run_benchmarks(options: &BenchOptions) -> Result<BenchReport, Error> {
     let steps = options.steps.max(1);
     let mut report = BenchReport {
@@ -248,7 +248,14 @@ pub fn run_benchmarks(options: &BenchOptions) -> Result<BenchReport, Error> {
         report.load_average.extend(load_average());
         return Ok(report);
     }
-    let wanted = |name: &str| options.only.as_deref().is_none_or(|o| name.contains(o));
+    // A filter that is a scene's whole name selects that scene alone (`dam_break_nu1` is part
+    // of `dam_break_nu10`'s name).
+    let mut names = vec!["bunny", "hot_plate_block", "stiff", "usd"];
+    names.extend(compare::SCENES.iter().map(|(name, _)| *name));
+    #[cfg(feature = "openvdb")]
+    names.extend(levelset::CASES.iter().map(|(name, _, _)| *name));
+    let exact = options.only.as_deref().is_some_and(|o| names.contains(&o));
+    let wanted = |name: &str| options.only.as_deref().is_none_or(|o| if exact { name == o } else { name.contains(o) });
     if wanted("bunny") {
         // The demo bunny at the papers' resolution (about 9,700 particles).
         let (mut scene, bunny) = demo_scene()?;

@@ -56,7 +56,7 @@ enum Command {
         /// Steps measured per scene (after warm-up).
         #[arg(long, default_value_t = 20)]
         steps: u32,
-        /// Only the scenes whose name contains this.
+        /// Only the scene of this name, or else the scenes whose name contains this.
         #[arg(long)]
         only: Option<String>,
         /// Print JSON instead of a table.
