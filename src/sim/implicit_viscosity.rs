@@ -153,21 +153,15 @@ fn apply(fluid: FluidView<'_>, boundary: BoundaryView<'_>, terms: ViscousTerms<'
     out.par_iter_mut().enumerate().for_each(|(i, o)| {
         let xi = fluid.position[i];
         let vi = v[i];
-        let mut acceleration = Vec3::ZERO;
         let pairs = fluid.neighbours.of(i).iter().zip(fluid.neighbours.row(weights.0, i));
-        if strain {
+        let mut acceleration = if strain {
             // The strain operator's pair term has no offset: the positions are not read. In
             // sixteen-byte vectors, the same sum component by component.
-            let (vi, mut sum) = (Vec3A::from(vi), Vec3A::ZERO);
-            for (&j, &w) in pairs {
-                sum += w * (Vec3A::from(v[j as usize]) - vi);
-            }
-            acceleration = sum.into();
+            let vi = Vec3A::from(vi);
+            Vec3::from(pairs.fold(Vec3A::ZERO, |sum, (&j, &w)| sum + w * (Vec3A::from(v[j as usize]) - vi)))
         } else {
-            for (&j, &w) in pairs {
-                acceleration += pair_acceleration(false, w, vi, v[j as usize], fluid.offset(xi, j as usize));
-            }
-        }
+            pairs.fold(Vec3::ZERO, |sum, (&j, &w)| sum + pair_acceleration(false, w, vi, v[j as usize], fluid.offset(xi, j as usize)))
+        };
         let start = boundary.neighbours.offsets[i] as usize;
         for (k, &b) in boundary.neighbours.of(i).iter().enumerate() {
             let offset = fluid.wall_offset(xi, boundary.position[b as usize]);
