@@ -206,8 +206,9 @@ pub fn solve_divergence(
             let allowed = if allowed_rate.is_empty() {
                 0.0
             } else {
-                let overlap = over_dense.is_some_and(|e| e > control.density_tolerance) && rigid.is_some_and(|bodies| bodies.touches(fluid, i));
-                allowance(allowed_rate[i], overlap)
+                let pressed_into_body = over_dense.is_some_and(|e| e > control.density_tolerance) && rigid.is_some_and(|bodies| bodies.touches(fluid, i));
+                let piled_up = over_dense.is_some_and(|e| e > MAX_COMPRESSION_REMOVED_PER_STEP);
+                allowance(allowed_rate[i], pressed_into_body || piled_up)
             };
             let rate = if crowded { (density_rate(pairs, velocity_now, i) - allowed).max(0.0) } else { 0.0 };
             *k = rate / dt * factor[i];
@@ -241,6 +242,15 @@ pub fn solve_divergence(
 /// the demo's mean density error rose to 9e-4 and its worst particle to 29 % (2.2e-4 and 7 %
 /// with the rigid members only, 1.5e-4 and 7 % with the melt touching them too; the wax block
 /// of `tests/stiff.rs`: 1.7e-3 and 3 % with the members only, 1.1e-3 and 3 % with the melt).
+///
+/// Any particle compressed past [`MAX_COMPRESSION_REMOVED_PER_STEP`] is an overlap too: that
+/// is a pile-up, not the lattice ripple a plug holds at the tolerance's scale, and where the
+/// viscous solve damps every relative motion (ν dt/Δx² ≫ 1) it undid the density solve's
+/// decompression step after step: a ν = 1 m²/s dam break (0.025 m spacing) stacked particles on
+/// the floor's containment net at its front's edges, its worst 63 % compressed at 0.52 s (ν = 10:
+/// 16 %), and reads 7 % (ν = 10: 6 %) with this rule. Every particle over the tolerance as the
+/// overlap instead moved a plug at rest (`heap-slump`'s rest 0.008 → 0.247 spacing) and those
+/// over 2 % sped `huppert-current` to 1.105 of Huppert's rate (1.038 with this rule).
 fn allowance(left: f32, overlap: bool) -> f32 {
     if overlap {
         left

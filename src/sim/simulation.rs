@@ -957,7 +957,8 @@ impl Simulation {
     /// 6. DFSPH with implicit viscosity: a divergence solve ([`dfsph::solve_divergence`], at least
     ///    two iterations, projecting the rigid clusters after each, those resting on a collider
     ///    held as walls) on the compression rate that steps 4 and 5 added to the one step 3 left,
-    ///    and on melt pressed into a rigid body ([`dfsph::DivergenceStep::allowances`]);
+    ///    and on melt pressed into a rigid body or piled up past what one density solve removes
+    ///    ([`dfsph::DivergenceStep::allowances`]);
     /// 7. x += dt v, and the containment safety net.
     ///
     /// Why the pressure comes first with implicit viscosity: in Bender & Koschier's order
