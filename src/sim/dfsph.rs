@@ -206,7 +206,8 @@ pub fn solve_divergence(
             let allowed = if allowed_rate.is_empty() {
                 0.0
             } else {
-                let pressed_into_body = over_dense.is_some_and(|e| e > control.density_tolerance) && rigid.is_some_and(|bodies| bodies.touches(fluid, i));
+                let pressed_into_body = over_dense.is_some_and(|e| e > control.density_tolerance)
+                    && rigid.is_some_and(|bodies| bodies.touches(fluid, i));
                 let piled_up = over_dense.is_some_and(|e| e > MAX_COMPRESSION_REMOVED_PER_STEP);
                 allowance(allowed_rate[i], pressed_into_body || piled_up)
             };
