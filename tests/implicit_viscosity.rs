@@ -4,6 +4,7 @@
 
 use viscomelt::bench::compare::{dam_break_scene, DamBreakFluid, DamBreakPressure};
 use viscomelt::sim::Simulation;
+use viscomelt::sim::dfsph::MAX_COMPRESSION_REMOVED_PER_STEP;
 use viscomelt::validate::{Case, CaseResult, Variant};
 
 fn coarsest(variant: Variant) -> CaseResult {
@@ -40,28 +41,28 @@ fn v1_implicit_and_explicit_viscosity_agree() {
 
 /// The largest frame-end compression ρ/ρ0 − 1 of any particle over a dam break's first 0.5 s
 /// (`viscomelt bench`'s scene at 4 cm, 15,625 particles, DFSPH).
-fn dam_break_worst_compression(fluid: DamBreakFluid) -> f32 {
+fn dam_break_worst_compression(fluid: DamBreakFluid) -> f64 {
     let scene = dam_break_scene(DamBreakPressure::Dfsph, fluid, 0.04, 0.5).expect("dam break scene");
     let mut sim = Simulation::new(&scene).expect("simulation");
-    let mut worst = 0.0f32;
+    let mut worst = 0.0f64;
     while !sim.finished() {
-        sim.advance_frame().expect("frame");
-        let (materials, material) = (sim.materials(), &sim.particles().material);
-        for (density, &m) in sim.density().iter().zip(material) {
-            worst = worst.max(density / materials[m as usize].rest_density - 1.0);
-        }
+        worst = worst.max(sim.advance_frame().expect("frame").density_error_max);
     }
     worst
 }
 
-/// Issue 12: a viscous dam break compresses its worst particle no more than water does. With
-/// ν = 2 m²/s (ν dt/Δx² ≈ 6) the viscous solve damped the density solve's decompression of
-/// particles piled on the floor's net every step, and the divergence solve kept it: 14.1 %
-/// against water's 6.2 %; now 5.4 % (dfsph::allowance). Bound: water's worst plus a fifth.
+/// Issue 12: a viscous dam break stays incompressible (ρ = ρ0) as water does. With ν = 2 m²/s
+/// (ν dt/Δx² ≈ 6) the viscous solve damped the density solve's decompression of particles
+/// piled on the floor's net every step, and the divergence solve kept it: worst particle
+/// 14.1 % against water's 6.2 %; now 5.4 % (dfsph::allowance). Bounds: half as much again as the
+/// compression one density solve removes (a pile-up past it is pushed back within a step), and
+/// water's worst plus a fifth.
 #[test]
 fn viscous_dam_break_compresses_no_more_than_water() {
     let water = dam_break_worst_compression(DamBreakFluid::Water);
     let viscous = dam_break_worst_compression(DamBreakFluid::Implicit(2.0));
     eprintln!("worst compression: water {water:.4}, nu = 2 {viscous:.4}");
+    let cap = 1.5 * f64::from(MAX_COMPRESSION_REMOVED_PER_STEP);
+    assert!(viscous <= cap, "nu = 2 m²/s worst compression {viscous} over {cap}");
     assert!(viscous <= 1.2 * water, "nu = 2 m²/s worst compression {viscous} against water's {water}");
 }

@@ -1,6 +1,7 @@
 //! The comparison scenes of `viscomelt bench` (issue 12): SPlisHSPlasH's `DamBreakModel` in
-//! Z-up terms with DFSPH and WCSPH, with its own viscosity (ν = 0.01 m²/s), its viscous variants (ν = 1, 10, 100 m²/s with our implicit
-//! viscosity, where SPlisHSPlasH runs Weiler et al. 2018), and the demo bunny with its exports.
+//! Z-up terms with DFSPH and WCSPH, with its own viscosity (ν = 0.01 m²/s), its viscous variants
+//! (ν = 1, 10, 100 m²/s with our implicit viscosity, where SPlisHSPlasH runs Weiler et al. 2018),
+//! and the demo bunny with its exports.
 //! Each is simulated over a fixed interval of simulated time, so that wall times compare with
 //! an anchor's run of the same scene.
 //!
