@@ -49,25 +49,35 @@ pub struct HeatTerms<'a> {
 /// resting on a collider are covered by its boundary particles. The discrete gradient
 /// under-counts that integral, so C ([`area_calibration`]) makes a flat lattice face come out
 /// at exactly its area. Values under a tenth of a lattice face (interior noise) count as interior.
-#[inline]
-pub fn exposed_area(i: usize, fluid: FluidView<'_>, boundary: BoundaryView<'_>, density: &[f32], particle_spacing: f32, calibration: f32) -> f32 {
-    let kernel = fluid.kernel;
-    let xi = fluid.position[i];
-    let mut colour_gradient = Vec3::ZERO;
-    let neighbours = fluid.neighbours.of(i);
-    fluid.for_each_four(i, |k, count, offset, distance| {
-        let [x, y, z] = kernel.gradients(offset, distance);
-        for lane in 0..count {
-            let j = neighbours[k + lane] as usize;
-            colour_gradient += fluid.mass[j] / density[j] * Vec3::new(x[lane], y[lane], z[lane]);
+///
+/// The fluid sum is taken block by block in the conduction loops' own pass over the neighbours
+/// ([`ColourGradient::add_four`]), which have the offsets and distances at hand.
+#[derive(Debug, Clone, Copy, Default)]
+pub struct ColourGradient(Vec3);
+
+impl ColourGradient {
+    /// Adds Vⱼ ∇Wᵢⱼ of one block of [`FluidView::for_each_four`]: `neighbours` its particles,
+    /// `offset` and `distance` its lanes.
+    #[inline]
+    pub fn add_four(&mut self, fluid: FluidView<'_>, density: &[f32], neighbours: &[u32], offset: [Vec4; 3], distance: Vec4) {
+        let [x, y, z] = fluid.kernel.gradients(offset, distance);
+        for (lane, &j) in neighbours.iter().enumerate() {
+            let j = j as usize;
+            self.0 += fluid.mass[j] / density[j] * Vec3::new(x[lane], y[lane], z[lane]);
         }
-    });
-    for &b in boundary.neighbours.of(i) {
-        let offset = fluid.wall_offset(xi, boundary.position[b as usize]);
-        colour_gradient += boundary.volume[b as usize] * kernel.gradient(offset, offset.length());
     }
-    let area = calibration * fluid.mass[i] / density[i] * colour_gradient.length();
-    if area < 0.1 * particle_spacing * particle_spacing { 0.0 } else { area }
+
+    /// Aᵢ, m²: the fluid sum gathered so far, the boundary's share added.
+    pub fn exposed_area(self, i: usize, fluid: FluidView<'_>, boundary: BoundaryView<'_>, density: &[f32], particle_spacing: f32, calibration: f32) -> f32 {
+        let xi = fluid.position[i];
+        let mut colour_gradient = self.0;
+        for &b in boundary.neighbours.of(i) {
+            let offset = fluid.wall_offset(xi, boundary.position[b as usize]);
+            colour_gradient += boundary.volume[b as usize] * fluid.kernel.gradient(offset, offset.length());
+        }
+        let area = calibration * fluid.mass[i] / density[i] * colour_gradient.length();
+        if area < 0.1 * particle_spacing * particle_spacing { 0.0 } else { area }
+    }
 }
 
 /// C such that a flat face of a lattice at `particle_spacing` gets an exposed area of exactly
@@ -188,7 +198,11 @@ pub fn heating_rate(
             let mut diagonal = 0.0f64;
             let harmonic = &harmonic[terms.material[i] as usize * terms.materials.len()..];
             let neighbours = fluid.neighbours.of(i);
+            let mut colour = ColourGradient::default();
             fluid.for_each_four(i, |k, count, offset, distance| {
+                if exchanges_with_air {
+                    colour.add_four(fluid, terms.density, &neighbours[k..k + count], offset, distance);
+                }
                 let shapes = conduction_shapes(kernel, offset, distance, regularisation, terms.lattice_response);
                 for (lane, &shape) in shapes.iter().enumerate().take(count) {
                     let j = neighbours[k + lane] as usize;
@@ -208,7 +222,7 @@ pub fn heating_rate(
                 diagonal += conductance;
             }
             if exchanges_with_air {
-                let area = f64::from(exposed_area(i, fluid, boundary, terms.density, particle_spacing, terms.area_calibration));
+                let area = f64::from(colour.exposed_area(i, fluid, boundary, terms.density, particle_spacing, terms.area_calibration));
                 external += terms.surface_transfer * area * (terms.ambient - ti);
                 diagonal += terms.surface_transfer * area;
             }

@@ -104,7 +104,11 @@ fn assemble(fluid: FluidView<'_>, boundary: BoundaryView<'_>, terms: HeatTerms<'
             let volume_i = f64::from(fluid.mass[i] / terms.density[i]);
             let harmonic = &harmonic[terms.material[i] as usize * terms.materials.len()..];
             let neighbours = fluid.neighbours.of(i);
+            let mut colour = heat::ColourGradient::default();
             fluid.for_each_four(i, |k, count, offset, distance| {
+                if terms.surface_transfer > 0.0 {
+                    colour.add_four(fluid, terms.density, &neighbours[k..k + count], offset, distance);
+                }
                 let shapes = heat::conduction_shapes(kernel, offset, distance, regularisation, terms.lattice_response);
                 for (lane, &shape) in shapes.iter().enumerate().take(count) {
                     let j = neighbours[k + lane] as usize;
@@ -122,7 +126,7 @@ fn assemble(fluid: FluidView<'_>, boundary: BoundaryView<'_>, terms: HeatTerms<'
                 source += g * wall_temperature;
             }
             if terms.surface_transfer > 0.0 {
-                let area = f64::from(heat::exposed_area(i, fluid, boundary, terms.density, particle_spacing, terms.area_calibration));
+                let area = f64::from(colour.exposed_area(i, fluid, boundary, terms.density, particle_spacing, terms.area_calibration));
                 conductance += terms.surface_transfer * area;
                 source += terms.surface_transfer * area * terms.ambient;
             }
