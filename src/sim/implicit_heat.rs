@@ -85,6 +85,7 @@ fn assemble(fluid: FluidView<'_>, boundary: BoundaryView<'_>, terms: HeatTerms<'
         v.resize(n, 0.0);
     }
     let harmonic = heat::harmonic_conductivities(terms.materials);
+    let exchanges_with_air = terms.surface_transfer > 0.0;
     let mut rows = Vec::with_capacity(n);
     let mut rest = scratch.pair_conductance.as_mut_slice();
     for w in fluid.neighbours.offsets.windows(2) {
@@ -106,7 +107,7 @@ fn assemble(fluid: FluidView<'_>, boundary: BoundaryView<'_>, terms: HeatTerms<'
             let neighbours = fluid.neighbours.of(i);
             let mut colour = heat::ColourGradient::default();
             fluid.for_each_four(i, |k, count, offset, distance| {
-                if terms.surface_transfer > 0.0 {
+                if exchanges_with_air {
                     colour.add_four(fluid, terms.density, &neighbours[k..k + count], offset, distance);
                 }
                 let shapes = heat::conduction_shapes(kernel, offset, distance, regularisation, terms.lattice_response);
@@ -125,7 +126,7 @@ fn assemble(fluid: FluidView<'_>, boundary: BoundaryView<'_>, terms: HeatTerms<'
                 conductance += g;
                 source += g * wall_temperature;
             }
-            if terms.surface_transfer > 0.0 {
+            if exchanges_with_air {
                 let area = f64::from(colour.exposed_area(i, fluid, boundary, terms.density, particle_spacing, terms.area_calibration));
                 conductance += terms.surface_transfer * area;
                 source += terms.surface_transfer * area * terms.ambient;
