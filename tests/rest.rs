@@ -4,28 +4,39 @@
 mod common;
 
 /// V10: a Newtonian column of height H = 4 cm in an open box settles to hydrostatic rest.
-/// After t = 10 √(H/g) ≈ 0.64 s: max|v|/√(gH) < 0.05 (surface particles still jitter), KE/(M g H) < 1e-4, and
-/// dp/dz over the interior layers (third to eighth) within 25 % of −ρ g. Measured with WCSPH: 23 % steep,
-/// because the symmetric SPH gradient with the Wendland kernel at 2 spacings under-counts a
-/// linear field on the lattice, so the pressure that holds the column up is larger than
-/// hydrostatic by that factor (particle positions are right; the reported pressure is not). The
-/// level of p is reported, not asserted: the clamped free surface and the single boundary layer
-/// offset it.
+/// After t = 10 √(H/g) ≈ 0.64 s: max|v|/√(gH) < 0.05 (surface particles still jitter), KE/(M g H) < 1e-4.
 ///
-/// DFSPH takes 16 times fewer steps and leaves more velocity noise at the corners and the free
-/// surface: measured max|v|/√(gH) 0.067 and KE/(MgH) 4.5e-5 against WCSPH's 0.026 and 7.7e-6,
-/// so its bounds are 0.1 and 3e-4. Its pressure slope reads 17 % steep.
+/// WCSPH's walls carry the pressure extrapolated from the fluid (Adami et al. 2012,
+/// `sim::pressure::boundary_pressure`), so the column stands at its hydrostatic pressure: measured
+/// dp/dz over the interior layers (third to eighth) 3.4 % steep and the bottom layer at 383.9 Pa
+/// against ρ g (H − z) = 369.4 Pa (3.9 %); both are asserted within 10 %. With Akinci's term alone
+/// (before) the slope read 23 % steep and the bottom layer about twice its load.
+///
+/// DFSPH's solves still push with Akinci's term alone (the fluid particle's own pressure), so the
+/// bottom layer carries about twice its load (682.6 Pa against 373.2 Pa, reported, not asserted)
+/// and the slope reads 17 % steep (bound 25 %). It takes 16 times fewer steps and leaves more
+/// velocity noise at the corners and the free surface: measured max|v|/√(gH) 0.067 and KE/(MgH)
+/// 4.5e-5 against WCSPH's 0.011 and 1.8e-6, so its bounds are 0.1 and 3e-4.
 #[test]
 fn v10_column_settles_to_hydrostatic_rest_with_wcsph() {
-    column_settles("wcsph", 0.05, 1e-4);
+    column_settles("wcsph", Bounds { speed: 0.05, energy: 1e-4, slope: 0.1, bottom: Some(0.1) });
 }
 
 #[test]
 fn v10_column_settles_to_hydrostatic_rest_with_dfsph() {
-    column_settles("dfsph", 0.1, 3e-4);
+    column_settles("dfsph", Bounds { speed: 0.1, energy: 3e-4, slope: 0.25, bottom: None });
 }
 
-fn column_settles(pressure: &str, speed_bound: f64, energy_bound: f64) {
+/// The bounds of [`column_settles`]: max|v|/√(gH), KE/(MgH), the interior slope's relative error
+/// and the bottom layer's (`None`: reported only).
+struct Bounds {
+    speed: f64,
+    energy: f64,
+    slope: f64,
+    bottom: Option<f64>,
+}
+
+fn column_settles(pressure: &str, bounds: Bounds) {
     let (height, g, rho) = (0.04f64, 9.81f64, 1000.0f64);
     let text = format!(
         r#"
@@ -58,14 +69,12 @@ friction = 1.0
     let stats = sim.frame_stats().clone();
     let speed_ratio = stats.max_speed / (g * height).sqrt();
     let energy_ratio = stats.kinetic_energy / (total_mass * g * height);
-    assert!(speed_ratio < speed_bound, "{pressure}: max|v|/√(gH) = {speed_ratio:e}");
-    assert!(energy_ratio < energy_bound, "{pressure}: KE/(MgH) = {energy_ratio:e}");
+    assert!(speed_ratio < bounds.speed, "{pressure}: max|v|/√(gH) = {speed_ratio:e}");
+    assert!(energy_ratio < bounds.energy, "{pressure}: KE/(MgH) = {energy_ratio:e}");
     let p = sim.particles();
     let top = p.position.iter().map(|x| x.z).fold(f32::MIN, f32::max) as f64 + 0.002;
     // Hydrostatic profile below the surface layers and beyond the wall's kernel reach (2 layers):
-    // mean pressure of each lattice layer against ρ g (H − z). The bottom layer is reported, not
-    // asserted: one boundary layer pushes with pᵢ only (Akinci's form), so it carries about twice
-    // the load.
+    // mean pressure of each lattice layer against ρ g (H − z).
     let layer_pressure = |lo: f32, hi: f32| {
         let layer: Vec<usize> = (0..p.len()).filter(|&i| p.position[i].z >= lo && p.position[i].z < hi).collect();
         let pressure = layer.iter().map(|&i| f64::from(sim.pressure()[i])).sum::<f64>() / layer.len() as f64;
@@ -74,6 +83,9 @@ friction = 1.0
     };
     let (bottom, bottom_hydrostatic) = layer_pressure(0.0, 0.004);
     eprintln!("V10 {pressure}: max|v|/√(gH) {speed_ratio:.2e}, KE/(MgH) {energy_ratio:.2e}, bottom layer p {bottom:.1} Pa vs ρg(H−z) {bottom_hydrostatic:.1} Pa");
+    if let Some(bound) = bounds.bottom {
+        assert!((bottom / bottom_hydrostatic - 1.0).abs() < bound, "{pressure}: bottom layer p {bottom} Pa against {bottom_hydrostatic} Pa");
+    }
     // Least-squares slope of p(z) over the interior layers: hydrostatics says −ρ g.
     let layers: Vec<(f64, f64)> = (2..8)
         .map(|k| {
@@ -86,7 +98,7 @@ friction = 1.0
     let (mean_z, mean_p) = (layers.iter().map(|l| l.0).sum::<f64>() / n, layers.iter().map(|l| l.1).sum::<f64>() / n);
     let slope = layers.iter().map(|l| (l.0 - mean_z) * (l.1 - mean_p)).sum::<f64>() / layers.iter().map(|l| (l.0 - mean_z).powi(2)).sum::<f64>();
     eprintln!("  dp/dz = {slope:.1} Pa/m vs −ρg = {:.1}", -rho * g);
-    assert!((slope + rho * g).abs() < 0.25 * rho * g, "dp/dz = {slope}");
+    assert!((slope + rho * g).abs() < bounds.slope * rho * g, "{pressure}: dp/dz = {slope}");
 }
 
 /// A frozen block (J = 1e8, cold) on the ground: its viscous time scale is years, so in 0.5 s it

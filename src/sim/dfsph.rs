@@ -187,7 +187,7 @@ pub fn solve_divergence(
     let rigid = rigid.filter(|bodies| bodies.clusters.cluster_count() > 0);
     if let Some(RigidStep { clusters, friction, pressure }) = rigid {
         let DfsphScratch { gain, fixed, .. } = &mut *scratch;
-        let contact = ColliderContact { friction, pressure, density, gain, dt };
+        let contact = ColliderContact { friction, pressure, boundary_pressure: &[], density, gain, dt };
         clusters.resting(fluid, boundary, contact, fixed);
         for (f, &h) in fixed.iter_mut().zip(held) {
             *f |= h;

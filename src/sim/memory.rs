@@ -111,7 +111,20 @@ impl Methods {
 
     /// Bytes per fluid–boundary pair that live through a run.
     pub fn bytes_per_wall_pair(&self) -> usize {
-        NeighbourLists::BYTES_PER_PAIR + Scratch::bytes_per_wall_pair(self)
+        NeighbourLists::BYTES_PER_PAIR + Scratch::bytes_per_wall_pair(self) + if self.wcsph() { NeighbourLists::BYTES_PER_PAIR } else { 0 }
+    }
+
+    /// WCSPH (with motion): the boundary particles carry a pressure, from their fluid neighbours'
+    /// lists ([`super::pressure::boundary_pressure`]).
+    fn wcsph(&self) -> bool {
+        self.motion && !self.dfsph
+    }
+
+    /// Bytes per boundary particle: its arrays, its entry and table share in the boundary grid,
+    /// and with WCSPH its pressure and the row offset of its fluid neighbours.
+    pub fn bytes_per_boundary_particle(&self) -> usize {
+        let wcsph = if self.wcsph() { size_of::<f32>() + NeighbourLists::BYTES_PER_ROW } else { 0 };
+        Boundary::BYTES_PER_PARTICLE + SpatialGrid::BYTES_PER_ENTRY + SpatialGrid::BYTES_PER_SLOT / 2 + wcsph
     }
 
     /// The largest temporary, per particle with `pairs_per_particle` fluid pairs: building the fluid
@@ -123,11 +136,6 @@ impl Methods {
         let reorder = (size_of::<(u64, u32)>() + size_of::<u32>() + size_of::<Vec3>()) as f64;
         build.max(rows).max(reorder)
     }
-}
-
-/// Bytes per boundary particle: its arrays, and its entry and table share in the boundary grid.
-pub fn bytes_per_boundary_particle() -> usize {
-    Boundary::BYTES_PER_PARTICLE + SpatialGrid::BYTES_PER_ENTRY + SpatialGrid::BYTES_PER_SLOT / 2
 }
 
 /// Mean number of neighbours within the support radius of a particle inside a fluid at rest density:
@@ -174,7 +182,7 @@ impl MemoryEstimate {
             bytes_per_particle: methods.bytes_per_particle(),
             bytes_per_pair: methods.bytes_per_pair(),
             bytes_per_wall_pair: methods.bytes_per_wall_pair(),
-            bytes_per_boundary_particle: bytes_per_boundary_particle(),
+            bytes_per_boundary_particle: methods.bytes_per_boundary_particle(),
             transient_bytes_per_particle: methods.transient_bytes_per_particle(pairs),
         }
     }

@@ -244,6 +244,30 @@ impl NeighbourLists {
         &values[self.offsets[i] as usize..self.offsets[i + 1] as usize]
     }
 
+    /// The same pairs listed the other way round: row b of `out` holds, in ascending order, the
+    /// queries whose rows list b (b < `targets`). A counting sort, so the rows do not depend on
+    /// the thread count.
+    ///
+    /// Reads `self`; writes `out`.
+    pub fn transpose_into(&self, targets: usize, out: &mut NeighbourLists) {
+        out.offsets.clear();
+        out.offsets.resize(targets + 1, 0);
+        for &b in &self.indices {
+            out.offsets[b as usize + 1] += 1;
+        }
+        for b in 0..targets {
+            out.offsets[b + 1] += out.offsets[b];
+        }
+        out.indices.resize(self.indices.len(), 0);
+        let mut next: Vec<u32> = out.offsets[..targets].to_vec();
+        for (i, w) in self.offsets.windows(2).enumerate() {
+            for &b in &self.indices[w[0] as usize..w[1] as usize] {
+                out.indices[next[b as usize] as usize] = i as u32;
+                next[b as usize] += 1;
+            }
+        }
+    }
+
     /// `values` (one per stored pair) split into per-particle rows, to fill them in parallel.
     pub fn rows_mut<'a, T>(&self, mut values: &'a mut [T]) -> Vec<(usize, &'a mut [T])> {
         let mut rows = Vec::with_capacity(self.offsets.len().saturating_sub(1));
@@ -265,6 +289,9 @@ pub struct Neighbourhood {
     pub fluid: NeighbourLists,
     /// Particle–boundary neighbours.
     pub boundary: NeighbourLists,
+    /// The fluid neighbours of each boundary particle (`boundary` transposed; WCSPH only, for
+    /// [`super::pressure::boundary_pressure`]).
+    pub wall_fluid: NeighbourLists,
 }
 
 /// Finds, for each of `queries`, the particles of `grid` within `radius` (strictly closer,

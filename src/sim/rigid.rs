@@ -447,6 +447,9 @@ pub struct ColliderContact<'a> {
     pub friction: &'a [f32],
     /// The step's pressure of each particle, Pa.
     pub pressure: &'a [f32],
+    /// The pressure of each boundary particle in the pressure force (WCSPH,
+    /// [`super::pressure::boundary_pressure`]); empty where the push is Akinci's term alone (DFSPH).
+    pub boundary_pressure: &'a [f32],
     /// Densities at the start of the step, kg/m³.
     pub density: &'a [f32],
     /// The gain the density solve gave each particle's push against the colliders (empty: 1).
@@ -474,33 +477,45 @@ struct Contact {
 }
 
 impl Contact {
-    /// Member `i` as a contact, if it has collider neighbours and a positive pressure: the
-    /// normal is −Σᵦ Vᵦ∇Wᵢᵦ normalised, the support dt mᵢ gᵢ (pᵢ/ρᵢ²) |Σᵦ ρ0ᵢVᵦ∇Wᵢᵦ| (the
-    /// collider term of the pressure push, [`super::dfsph`] and [`super::pressure`]).
+    /// Member `i` as a contact, if it has collider neighbours and the collider term of the
+    /// pressure push ([`super::dfsph`], [`super::pressure`]) presses it out: the normal is
+    /// −Σᵦ Vᵦ∇Wᵢᵦ normalised, the support dt mᵢ gᵢ n·(−Σᵦ ρ0ᵢVᵦ (κᵢ + κᵦ) ∇Wᵢᵦ), κᵢ = pᵢ/ρᵢ²,
+    /// κᵦ = p_b/ρ0ᵢ² (0 without boundary pressures).
     fn of(i: usize, fluid: FluidView<'_>, boundary: BoundaryView<'_>, contact: ColliderContact<'_>, centre: DVec3) -> Option<Self> {
         let pressure = contact.pressure.get(i).copied().unwrap_or(0.0);
-        if pressure <= 0.0 || boundary.neighbours.of(i).is_empty() {
+        if (pressure <= 0.0 && contact.boundary_pressure.is_empty()) || boundary.neighbours.of(i).is_empty() {
             return None;
         }
         let xi = fluid.position[i];
-        let (mut gradient, mut friction) = (Vec3::ZERO, 0.0f32);
+        let rest_density = fluid.rest_density[i];
+        let (mut gradient, mut boundary_push, mut friction) = (Vec3::ZERO, Vec3::ZERO, 0.0f32);
         for &b in boundary.neighbours.of(i) {
             let b = b as usize;
             let offset = fluid.wall_offset(xi, boundary.position[b]);
-            gradient += fluid.rest_density[i] * boundary.volume[b] * fluid.kernel.gradient(offset, offset.length());
+            let term = rest_density * boundary.volume[b] * fluid.kernel.gradient(offset, offset.length());
+            if let Some(&pb) = contact.boundary_pressure.get(b) {
+                boundary_push -= pb / (rest_density * rest_density) * term;
+            }
+            gradient += term;
             friction = friction.max(contact.friction[boundary.collider[b] as usize]);
         }
         let strength = f64::from(gradient.length());
         if strength == 0.0 {
             return None;
         }
-        let gain = f64::from(contact.gain.get(i).copied().unwrap_or(1.0));
+        let normal = -gradient.as_dvec3() / strength;
         let kappa = f64::from(pressure) / f64::from(contact.density[i]).powi(2);
+        let gain = f64::from(contact.gain.get(i).copied().unwrap_or(1.0));
+        let impulse = f64::from(contact.dt) * f64::from(fluid.mass[i]) * gain;
+        let support = impulse * kappa * strength + impulse * normal.dot(boundary_push.as_dvec3());
+        if support <= 0.0 {
+            return None;
+        }
         let friction = f64::from(friction);
         Some(Self {
             arm: xi.as_dvec3() - centre,
-            normal: -gradient.as_dvec3() / strength,
-            support: f64::from(contact.dt) * f64::from(fluid.mass[i]) * gain * kappa * strength,
+            normal,
+            support,
             coulomb: if friction >= 1.0 { f64::INFINITY } else { friction / (1.0 - friction) },
         })
     }

@@ -16,6 +16,8 @@ pub struct Scratch {
     pub density: Vec<f32>,
     /// Pressure, Pa.
     pub pressure: Vec<f32>,
+    /// Pressure of each boundary particle (WCSPH, [`super::pressure::boundary_pressure`]), Pa.
+    pub boundary_pressure: Vec<f32>,
     /// Strain rate γ̇ = sqrt(½ D:D), 1/s (non-Newtonian scenes only).
     pub strain_rate: Vec<f32>,
     /// Local rotation rate ½ ∇×v of each particle, rad/s (the `Strain` viscous operator).

@@ -664,11 +664,12 @@ impl Simulation {
         Ok((dt, retries, landed))
     }
 
-    /// Stage 1: the grid and the fluid and boundary neighbour lists, reordering the particles
-    /// along the Morton curve every [`REORDER_INTERVAL`] steps (with every per-particle array
-    /// that outlives a step). Without motion the lists never change and are built once.
+    /// Stage 1: the grid and the fluid and boundary neighbour lists (with WCSPH also each
+    /// boundary particle's fluid neighbours), reordering the particles along the Morton curve
+    /// every [`REORDER_INTERVAL`] steps (with every per-particle array that outlives a step).
+    /// Without motion the lists never change and are built once.
     fn update_neighbours(&mut self) {
-        let Self { settings, particles, rest_density, source_power_density, held, boundary_grid, scratch, neighbourhood, clock, .. } = self;
+        let Self { settings, particles, rest_density, source_power_density, held, boundary, boundary_grid, scratch, neighbourhood, clock, .. } = self;
         let support_radius = settings.kernel.support_radius();
         Self::timed(&mut self.run_times, Stage::Neighbours, || {
             if settings.motion && clock.steps % REORDER_INTERVAL == 0 {
@@ -697,6 +698,9 @@ impl Simulation {
             let periodicity = &settings.periodicity;
             find_neighbours(&particles.position, Some(&neighbourhood.grid), &neighbourhood.grid, support_radius, true, periodicity, &mut neighbourhood.fluid);
             find_neighbours(&particles.position, Some(&neighbourhood.grid), boundary_grid, support_radius, false, periodicity, &mut neighbourhood.boundary);
+            if settings.pressure == PressureSolver::Wcsph {
+                neighbourhood.boundary.transpose_into(boundary.len(), &mut neighbourhood.wall_fluid);
+            }
         });
         self.neighbours_current = !self.settings.motion;
     }
@@ -792,7 +796,7 @@ impl Simulation {
     }
 
     /// Stage 7: the explicit accelerations — gravity, the WCSPH pressure force (Tait equation of
-    /// state, [`pressure`]) and the viscous force at the current velocities
+    /// state, the walls at the pressure extrapolated from the fluid, [`pressure`]) and the viscous force at the current velocities
     /// ([`viscosity::viscous_acceleration`]) — and the step limits they set. Where the viscosity
     /// may be integrated implicitly, the viscous pair weights are computed first into the
     /// solver's scratch, and the explicit force and the implicit solve both read them. Returns
@@ -805,7 +809,9 @@ impl Simulation {
         let wcsph = settings.pressure == PressureSolver::Wcsph;
         if wcsph {
             Self::timed(times, Stage::Pressure, || {
-                pressure::tait_pressure(&scratch.density, &self.rest_density, settings.sound_speed, &mut scratch.pressure)
+                pressure::tait_pressure(&scratch.density, &self.rest_density, settings.sound_speed, &mut scratch.pressure);
+                let wall_fluid = &self.neighbourhood.wall_fluid;
+                pressure::boundary_pressure(fluid, walls, wall_fluid, &scratch.density, &scratch.pressure, settings.gravity, &mut scratch.boundary_pressure);
             });
         }
         let terms = ViscousTerms {
@@ -829,7 +835,7 @@ impl Simulation {
             scratch.acceleration.resize(fluid.len(), Vec3::ZERO);
             scratch.explicit_viscous.resize(fluid.len(), Vec3::ZERO);
             let gravity = settings.gravity;
-            let (density, pressure_field) = (&scratch.density, &scratch.pressure);
+            let pressures = pressure::PressureFields { density: &scratch.density, pressure: &scratch.pressure, boundary_pressure: &scratch.boundary_pressure };
             let weights = scratch.viscosity_solver.weights();
             scratch
                 .acceleration
@@ -847,7 +853,7 @@ impl Simulation {
                     };
                     *a = gravity;
                     if wcsph {
-                        *a += pressure::pressure_acceleration(i, fluid, walls, density, pressure_field, scratch.rigid.body());
+                        *a += pressure::pressure_acceleration(i, fluid, walls, pressures, scratch.rigid.body());
                     }
                     (a.length(), (*a + *viscous).length(), weight)
                 })
@@ -1022,6 +1028,7 @@ impl Simulation {
             viscosity,
             rotation,
             pressure,
+            boundary_pressure,
             acceleration,
             viscous_acceleration,
             predicted_velocity,
@@ -1111,7 +1118,8 @@ impl Simulation {
                 if rigid_motion {
                     Self::timed(times, Stage::Rigid, || {
                         let gain = if dfsph { dfsph_scratch.collider_gain() } else { &[] };
-                        let contact = ColliderContact { friction: collider_friction, pressure, density, gain, dt: step };
+                        let boundary_pressure = if dfsph { &[] } else { &boundary_pressure[..] };
+                        let contact = ColliderContact { friction: collider_friction, pressure, boundary_pressure, density, gain, dt: step };
                         rigid.hold_on_colliders(fluid, walls, contact, &mut particles.velocity);
                     });
                 }

@@ -183,14 +183,14 @@ impl Case {
             Case::V2Rheometer => "imposed shear γ̇ = 1e-3…1e3 1/s: interior stress η γ̇ against the GNF flow curve",
             Case::V2GnfCouette => "steady GNF Couette, top wall at V0 = γ̇ L (γ̇ = 1e-3…1e3 1/s): |τ / τ(V0/L) − 1| of the stress on the plate (the fluid's viscous drag on the top wall's particles over its area) against the flow curve; series per J",
             Case::DiffusionRate => "periodic sine waves, one explicit step: |measured rate / exact rate − 1| for the viscous shear wave and for heat (series)",
-            Case::V10Rest => "column at rest after t > 10 √(H/g): |dp/dz / (−ρ g) − 1| over the interior (2.5 spacings from floor and surface)",
+            Case::V10Rest => "column at rest, 0.8 s = 12.7 √(H/g): |dp/dz / (−ρ g) − 1| over the interior (2.5 spacings from floor and surface), dp/dz the time mean over the second half",
             Case::HeapAtRest => "yield-stress cylinder under its yield stress (τ0 = 600 Pa > ρ g H = 490 Pa, J = 1e6): the largest particle displacement from t = 0.5 s to 2 s, / spacing",
             Case::HeapSlump => "yield-stress slump (H = D = 5 cm, τ0 = 50 Pa, K = 1 Pa·s, J = 1e4, ground friction 0.5): |s' − s'_Pashias| at t = 2 s, s' = (H − h)/H with h the 98th percentile height within r < H/4; series \"rest\": the height change over the last second, / spacing",
             Case::Incline => "Bingham layer h = 5 mm (τ0 = 5 Pa, μp = 1 Pa·s) on a plane tilted along x, periodic in x, z: G = ρ g sin θ = 2 τ0/h, u = v_x at t = 0.6 s against the free-surface Bingham profile (plug τ0/G deep), / plug speed, series per J; series \"still\": G h = 0.8 τ0, the largest displacement after 0.2 s, / spacing",
             Case::NusseltFilm => "Newtonian film h = 2 cm (ν = 0.1 m²/s) on a no-slip ground collider (friction 1), periodic along it, gravity tilted along x (sin θ = 0.05), 0.5 s: |flux / Nusselt's G h³/(3μ) − 1|, h = the particles' count × spacing³ over the periodic area",
             Case::HuppertCurrent => "Newtonian cylinder R0 = H = 6.8 cm, ν = 0.1 m²/s, on a no-slip ground (friction 1), 6 s: |slope / 0.13591 g V³/ν − 1| of r_N⁸ against t over 2–6 s (Huppert 1982), r_N the median over 32 sectors of the outermost particle's radius plus half a spacing, V the volume the particles fill (their count × spacing³)",
             Case::TwoDensityContact => "wax (900 kg/m³, 80 °C) and aluminium (2700 kg/m³, 20 °C) blocks 2 × 0.6 × 0.6 cm touching along a face, J = 1e8, no gravity, 2 s: the largest change of the gap between their faces, / spacing (metrics: the aluminium face layer against the contact temperature, the wax face layer against semi-infinite conduction from it)",
-            Case::TwoLayerRest => "4 cm of a 3000 kg/m³ Newtonian liquid under 4 cm of a 1000 kg/m³ one in an open box, after 0.8 s: the worse of the two layers' |dp/dz / (−ρ g) − 1| over their interiors (2.5 spacings from floor, interface and surface)",
+            Case::TwoLayerRest => "4 cm of a 3000 kg/m³ Newtonian liquid under 4 cm of a 1000 kg/m³ one in an open box, 0.8 s: the worse of the two layers' |dp/dz / (−ρ g) − 1| over their interiors (2.5 spacings from floor, interface and surface), each dp/dz the time mean over the second half",
             Case::Momentum => "|Σ m v − Σ m v0| / Σ m |v0| after 0.01 s of random velocities (0.1 m/s)",
             Case::ContactMomentum => "rigid aluminium cube (2700 kg/m³) driven at 0.1 m/s into a wax cube (900 kg/m³), frozen (rigid-rigid) or liquid (rigid-fluid), no gravity, 0.05 s: max |Σ m v − Σ m v0| / Σ m |v0|",
             Case::AngularMomentum => "|L − L0| / |L0| after 0.01 s of a ball spinning at 5 rad/s",
@@ -280,8 +280,8 @@ impl Case {
             Case::HeapAtRest | Case::HeapSlump | Case::ContactMomentum => vec![Variant::DFSPH_IMPLICIT, Variant::WCSPH_IMPLICIT],
             // WCSPH's incline (the same numbers at 10 across, 8 times the wall time) is in the tests.
             Case::Incline => vec![Variant::DFSPH_IMPLICIT],
-            // WCSPH's current took 1,162 s at 14 across (33,634 steps against DFSPH's 1,725), and
-            // about 15 times that at 24: measured by hand (issue 11's note), not in the suite.
+            // WCSPH's current took 1,162 s at 14 across (33,634 steps against DFSPH's 1,725) and
+            // 3,554 s at 24 (58,093 steps): measured by hand (issue 11's notes), not in the suite.
             Case::HuppertCurrent => vec![Variant::DFSPH_IMPLICIT],
             Case::NusseltFilm => vec![Variant::DFSPH_IMPLICIT, Variant::WCSPH_IMPLICIT],
             Case::TwoDensityContact => vec![Variant::DFSPH_IMPLICIT, Variant::WCSPH_IMPLICIT],
@@ -303,14 +303,14 @@ impl Case {
             Case::V4Bingham => (0.35, "first order: the held walls act from half a spacing outside the plates, and the strain rate is smoothed over a support radius at the plug edge, so at 10 particles across (2.5 spacings in each yielded layer) the plug runs slow: measured E2 0.29–0.30 at J ≥ 100 with DFSPH and WCSPH alike (centre line 0.71–0.73 of the plug speed), 0.15 and 0.10 at 15 and 20 across; the regularised GNF profile also differs from Bingham by O(1/J) near the plug edge"),
             Case::DiffusionRate => (0.03, "second order in k·dx: at 16 spacings per wavelength a consistent three-point difference gives 4 sin²(k dx/2)/(k dx)² = 0.987 (heat measured 0.987), and the strain operator's rotation term, from the corrected gradient, lags its Laplacian part (measured 1.025, 1.012, 1.006 at 16, 24, 32 spacings)"),
             Case::V2Rheometer => (1e-3, "the corrected gradient is exact for a linear field; f32 positions and velocities"),
-            Case::V10Rest => (0.35, "WCSPH: the interior pressure gradient is too steep by 30–33 % at 4 mm (10 layers), 13–14 % at 2.9 mm and 10 % at 2 mm (measured): the symmetric SPH gradient with a support of 2 spacings under-counts a linear field near the clamped surface"),
+            Case::V10Rest => (0.35, "DFSPH's: its solves push from the walls with Akinci's term alone (the fluid particle's own pressure), so the bottom layer holds the column at about twice its hydrostatic pressure (measured 1.83–1.87 ρ g H) and the interior gradient reads 21–29 % steep at the three spacings. WCSPH's walls carry the pressure extrapolated from the fluid (Adami et al. 2012, sim::pressure::boundary_pressure): its bottom layer reads 0.99–1.00 ρ g H and its gradient 5.1–5.6 % steep (30.9, 22.8 and 19.0 % with Akinci's term)"),
             Case::HeapAtRest => (0.1, "the GNF plateau creeps at γ̇ = τ/η0 = 1e-6·ρ g H/Pa·s: a few µm over the interval, 1e-3 of a spacing; the bound is the issue's at-rest criterion"),
             Case::HeapSlump => (0.05, "5 % of H: the slump of the regularised model with the discrete free surface and the ground friction against the ideal Bingham slump of Pashias et al. 1996 (s' = 0.472 at τ' = τ0/(ρ g H) = 0.102); the \"rest\" series' bound is 0.1 spacing"),
             Case::Incline => (0.2, "as V4, first order: the held plane acts from half a spacing below the bed and the strain rate is smoothed at the plug edge (measured E2 0.13 at 10 particles across with DFSPH and with WCSPH, 0.06–0.08 finer); the still series' bound is 0.1 spacing"),
-            Case::NusseltFilm => (0.1, "nominal: reported, not asserted, until the collider's drag is consistent with the operator. What it measures is the collider's no-slip drag as the default strain operator sees it. Its boundary pairs drag on the particle's whole velocity, mirrored (sim::no_slip), where its fluid pairs act on the velocity less the pair's rotation: in a shear that is the strain part only, so the ground carries about twice the wall stress, and the film flows as if its no-slip plane sat about half a spacing up (0.794, 0.846 and 0.870 of Nusselt's flux at 6, 9 and 12 layers with DFSPH, 0.803, 0.852 and 0.878 with WCSPH; giving the boundary pair the rotation of the flow's continuation through the wall, ½ n × vᵢ/d_i, brought DFSPH to 0.912 and 0.929 at 6 and 12 layers in a trial outside the suite). A spreading current's bottom layer is driven harder than hydrostatics says (the single Akinci boundary layer holds it above its hydrostatic pressure: 449 Pa against about 300 in that current at 8 across, WCSPH), which this drag offsets in huppert-current: fixing the drag alone spread that current at 1.79 of Huppert's rate at 8 across"),
+            Case::NusseltFilm => (0.1, "nominal: reported, not asserted, until the collider's drag is consistent with the operator. What it measures is the collider's no-slip drag as the default strain operator sees it. Its boundary pairs drag on the particle's whole velocity, mirrored (sim::no_slip), where its fluid pairs act on the velocity less the pair's rotation: in a shear that is the strain part only, so the ground carries about twice the wall stress, and the film flows as if its no-slip plane sat about half a spacing up (0.794, 0.846 and 0.870 of Nusselt's flux at 6, 9 and 12 layers with DFSPH, 0.803, 0.852 and 0.878 with WCSPH; giving the boundary pair the rotation of the flow's continuation through the wall, ½ n × vᵢ/d_i, brought DFSPH to 0.912 and 0.929 at 6 and 12 layers in a trial outside the suite). A spreading current's bottom layer is driven harder than hydrostatics says where the walls push with Akinci's term alone (DFSPH's solves; it held WCSPH's at 449 Pa against about 300 in that current at 8 across before WCSPH's walls took the extrapolated pressure), which this drag offsets in huppert-current: fixing the drag alone spread that current at 1.79 of Huppert's rate at 8 across"),
             Case::HuppertCurrent => (0.1, "issue 11's bound, which it sets at 24 particles across. The ground's boundary layer drags with Morris et al.'s no-slip mirror pair by pair (sim::no_slip: 1 + d_b/d_i with each particle's own height d_i), which put the slope at 1.038 at 14 across, where a factor fixed for a first layer at half a spacing read 1.072 (that layer averages 0.36–0.45 spacing above the ground). The front moves by a few per cent of r_N⁸'s slope from one spacing to the next (an offset δ of the front changes it by 8δ/r_N: 11 % for half a spacing at 14 across); the second-moment metric, which every particle enters, reads 0.881 at 14 across"),
             Case::TwoDensityContact => (0.1, "the issue's contact criterion: the number-density form (Solenthaler & Pajarola 2008) sees no interface pressure where the mass-weighted sum pushed the blocks apart (before it, at 1 mm, the gap grew by 7.5 mm in 1 s with DFSPH)"),
-            Case::TwoLayerRest => (0.5, "V10's discretisation error (its rows measure 0.20–0.32 at 4 mm) in each layer; the lower layer, under the upper one's load, reads steeper still at 4 mm (the worse layer measured 0.31–0.33 over the four series there, against V10's 0.28–0.31): not understood, open. What the case checks first is the interface: each layer's own ρ g to that accuracy, no particle more than half a spacing across the interface, and rest"),
+            Case::TwoLayerRest => (0.5, "V10's error in each layer: with DFSPH's Akinci walls the lower layer, under the upper one's load, reads steeper than V10's column (measured 0.19–0.33 against V10's 0.21–0.29). WCSPH's column (Adami walls) reads 0.06–0.08, but it rings: its particles keep their start lattice and the acoustic modes are not damped at ν = 5e-5 m²/s, so a single step's gradient swings by ±0.4 about that mean (the swing metric, 0.20–0.34, is what one snapshot reads on average). What the case checks first is the interface: each layer's own ρ g to that accuracy, no particle more than half a spacing across the interface, and rest"),
             Case::Momentum => (1e-5, "f32 round-off, as tests/conservation.rs"),
             Case::ContactMomentum => (1e-5, "f32 round-off, as the momentum case (the rigid-fluid series read 0.33 while the implicit viscosity solve gave the body no reaction to the fluid it drags)"),
             Case::AngularMomentum => (1e-4, "f32 positions and a CG tolerance of 1e-6, as tests/conservation.rs"),
@@ -914,21 +914,22 @@ friction = 1.0
     );
     let mut run = Runner::new(case.name(), parse_scene(case.name(), &text)?, variant)?;
     let total_mass: f64 = run.sim.particles().mass.iter().map(|&m| f64::from(m)).sum();
-    while !run.sim.finished() {
-        run.frame()?;
-    }
-    let stats = run.sim.frame_stats().clone();
-    let p = run.sim.particles();
-    let top = f64::from(p.position.iter().map(|x| x.z).fold(f32::MIN, f32::max)) + 0.5 * spacing;
-    let pressure = run.sim.pressure();
-    let scale = density * g * height;
     // Hydrostatics says dp/dz = −ρ g over the interior, 2.5 spacings from floor and surface.
-    let slope = interior_pressure_slope(p, pressure, |_| true, (0.0, top), 2.5 * spacing);
-    let error = ErrorNorms::scalar((slope / (-density * g) - 1.0).abs());
-    let bottom: Vec<usize> = (0..p.len()).filter(|&i| f64::from(p.position[i].z) < spacing).collect();
-    let bottom_pressure = bottom.iter().map(|&i| f64::from(pressure[i])).sum::<f64>() / bottom.len().max(1) as f64;
+    let [slope, bottom_pressure, swing] = run_to_end_with_time_mean(&mut run, |sim| {
+        let p = sim.particles();
+        let pressure = sim.pressure();
+        let top = f64::from(p.position.iter().map(|x| x.z).fold(f32::MIN, f32::max)) + 0.5 * spacing;
+        let slope = interior_pressure_slope(p, pressure, |_| true, (0.0, top), 2.5 * spacing) / (-density * g);
+        let bottom: Vec<usize> = (0..p.len()).filter(|&i| f64::from(p.position[i].z) < spacing).collect();
+        let bottom_pressure = bottom.iter().map(|&i| f64::from(pressure[i])).sum::<f64>() / bottom.len().max(1) as f64;
+        [slope, bottom_pressure, (slope - 1.0).abs()]
+    })?;
+    let stats = run.sim.frame_stats().clone();
+    let scale = density * g * height;
+    let error = ErrorNorms::scalar((slope - 1.0).abs());
     let metrics = vec![
-        Metric::against("dp/dz / (−ρ g)", slope / (-density * g), 1.0),
+        Metric::against("dp/dz / (−ρ g)", slope, 1.0),
+        Metric::against("time-mean |dp/dz / (−ρ g) − 1| of the steps", swing, 0.0),
         Metric::against("max|v| / √(gH)", stats.max_speed / (g * height).sqrt(), 0.0),
         Metric::against("KE / (M g H)", stats.kinetic_energy / (total_mass * g * height), 0.0),
         Metric::against("bottom-layer p / (ρ g H)", bottom_pressure / scale, 1.0 - 0.5 * spacing / height),
@@ -1320,18 +1321,19 @@ friction = 1.0
     );
     let mut run = Runner::new(case.name(), parse_scene(case.name(), &text)?, variant)?;
     let total_mass: f64 = run.sim.particles().mass.iter().map(|&m| f64::from(m)).sum();
-    while !run.sim.finished() {
-        run.frame()?;
-    }
-    let stats = run.sim.frame_stats().clone();
-    let p = run.sim.particles();
-    let pressure = run.sim.pressure();
-    let top = f64::from(p.position.iter().map(|x| x.z).fold(f32::MIN, f32::max)) + 0.5 * spacing;
     // Where the interface is at rest: the heavy layer's depth (its density error is 1e-3 or less).
     let interface = depth;
     let margin = 2.5 * spacing;
-    let heavy_slope = interior_pressure_slope(p, pressure, |i| p.object[i] == 0, (0.0, interface), margin) / (-heavy * g);
-    let light_slope = interior_pressure_slope(p, pressure, |i| p.object[i] == 1, (interface, top), margin) / (-light * g);
+    let [heavy_slope, light_slope, swing] = run_to_end_with_time_mean(&mut run, |sim| {
+        let p = sim.particles();
+        let pressure = sim.pressure();
+        let top = f64::from(p.position.iter().map(|x| x.z).fold(f32::MIN, f32::max)) + 0.5 * spacing;
+        let heavy_slope = interior_pressure_slope(p, pressure, |i| p.object[i] == 0, (0.0, interface), margin) / (-heavy * g);
+        let light_slope = interior_pressure_slope(p, pressure, |i| p.object[i] == 1, (interface, top), margin) / (-light * g);
+        [heavy_slope, light_slope, (heavy_slope - 1.0).abs().max((light_slope - 1.0).abs())]
+    })?;
+    let stats = run.sim.frame_stats().clone();
+    let p = run.sim.particles();
     let error = ErrorNorms::scalar((heavy_slope - 1.0).abs().max((light_slope - 1.0).abs()));
     // Mixing: the light particles more than half a spacing below the interface, the heavy ones
     // more than half a spacing above it.
@@ -1344,11 +1346,39 @@ friction = 1.0
     let metrics = vec![
         Metric::against("heavy layer dp/dz / (−ρ g)", heavy_slope, 1.0),
         Metric::against("light layer dp/dz / (−ρ g)", light_slope, 1.0),
+        Metric::against("time-mean of the steps' worse |dp/dz / (−ρ g) − 1|", swing, 0.0),
         Metric::against("particles on the wrong side of the interface", mixed as f64, 0.0),
         Metric::against("max|v| / √(gH)", stats.max_speed / (g * 2.0 * depth).sqrt(), 0.0),
         Metric::against("KE / (M g H)", stats.kinetic_energy / (total_mass * g * 2.0 * depth), 0.0),
     ];
     Ok(run.result(variant.label(), level, spacing, error, case.bound_for(variant), metrics))
+}
+
+/// Runs `run` to its end and returns the time mean of `measure` over the steps of the second
+/// half (each step's value weighted by its dt). A weakly compressible column keeps ringing in
+/// its acoustic modes (an undamped standing wave whose pressure swings by ρ c |v|, about 100 Pa
+/// at 1 cm/s and c = 11.5 m/s), so one snapshot of p reads the wave as much as the balance;
+/// the mean over many periods (4H/c, tens of ms) is the balance. The mean of the swing itself
+/// is what a snapshot would read on average.
+fn run_to_end_with_time_mean<const N: usize>(run: &mut Runner, measure: impl Fn(&Simulation) -> [f64; N] + Sync) -> Result<[f64; N], ValidateError> {
+    let end = run.sim.frame_time(run.sim.settings().frames);
+    let start = 0.5 * end;
+    let (mut sums, mut weight, mut last) = ([0.0; N], 0.0, run.sim.clock().time);
+    while !run.sim.finished() {
+        run.frame_with(&mut |sim| {
+            let time = sim.clock().time;
+            if time > start {
+                let dt = time - last.max(start);
+                for (sum, value) in sums.iter_mut().zip(measure(sim)) {
+                    *sum += dt * value;
+                }
+                weight += dt;
+            }
+            last = time;
+            Ok(())
+        })?;
+    }
+    Ok(sums.map(|sum| sum / weight))
 }
 
 /// dp/dz, Pa/m: the least-squares slope of p(z) over the particles `keep` selects whose height lies
