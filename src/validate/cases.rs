@@ -183,7 +183,7 @@ impl Case {
             Case::V2Rheometer => "imposed shear γ̇ = 1e-3…1e3 1/s: interior stress η γ̇ against the GNF flow curve",
             Case::V2GnfCouette => "steady GNF Couette, top wall at V0 = γ̇ L (γ̇ = 1e-3…1e3 1/s): |τ / τ(V0/L) − 1| of the stress on the plate (the fluid's viscous drag on the top wall's particles over its area) against the flow curve; series per J",
             Case::DiffusionRate => "periodic sine waves, one explicit step: |measured rate / exact rate − 1| for the viscous shear wave and for heat (series)",
-            Case::V10Rest => "column at rest, 0.8 s = 12.7 √(H/g): |dp/dz / (−ρ g) − 1| over the interior (2.5 spacings from floor and surface), dp/dz the time mean over the second half",
+            Case::V10Rest => "column at rest, 0.8 s = 12.5 √(H/g): |dp/dz / (−ρ g) − 1| over the interior (2.5 spacings from floor and surface), dp/dz the time mean over the second half",
             Case::HeapAtRest => "yield-stress cylinder under its yield stress (τ0 = 600 Pa > ρ g H = 490 Pa, J = 1e6): the largest particle displacement from t = 0.5 s to 2 s, / spacing",
             Case::HeapSlump => "yield-stress slump (H = D = 5 cm, τ0 = 50 Pa, K = 1 Pa·s, J = 1e4, ground friction 0.5): |s' − s'_Pashias| at t = 2 s, s' = (H − h)/H with h the 98th percentile height within r < H/4; series \"rest\": the height change over the last second, / spacing",
             Case::Incline => "Bingham layer h = 5 mm (τ0 = 5 Pa, μp = 1 Pa·s) on a plane tilted along x, periodic in x, z: G = ρ g sin θ = 2 τ0/h, u = v_x at t = 0.6 s against the free-surface Bingham profile (plug τ0/G deep), / plug speed, series per J; series \"still\": G h = 0.8 τ0, the largest displacement after 0.2 s, / spacing",
