@@ -6,34 +6,32 @@ mod common;
 /// V10: a Newtonian column of height H = 4 cm in an open box settles to hydrostatic rest.
 /// After t = 10 √(H/g) ≈ 0.64 s: max|v|/√(gH) < 0.05 (surface particles still jitter), KE/(M g H) < 1e-4.
 ///
-/// WCSPH's walls carry the pressure extrapolated from the fluid (Adami et al. 2012,
-/// `sim::pressure::boundary_pressure`), so the column stands at its hydrostatic pressure: measured
-/// dp/dz over the interior layers (third to eighth) 3.4 % steep and the bottom layer at 383.9 Pa
-/// against ρ g (H − z) = 369.4 Pa (3.9 %); both are asserted within 10 %. With Akinci's term alone
-/// (before) the slope read 23 % steep and the bottom layer about twice its load.
-///
-/// DFSPH's solves still push with Akinci's term alone (the fluid particle's own pressure), so the
-/// bottom layer carries about twice its load (682.6 Pa against 373.2 Pa, reported, not asserted)
-/// and the slope reads 17 % steep (bound 25 %). It takes 16 times fewer steps and leaves more
-/// velocity noise at the corners and the free surface: measured max|v|/√(gH) 0.067 and KE/(MgH)
-/// 4.5e-5 against WCSPH's 0.011 and 1.8e-6, so its bounds are 0.1 and 3e-4.
+/// The walls carry the pressure extrapolated from the fluid (Adami et al. 2012,
+/// `sim::pressure::boundary_pressure`; DFSPH's constant-density solve pushes with its change in
+/// each iteration), so the column stands at its hydrostatic pressure. Measured over the interior
+/// layers (third to eighth): WCSPH's dp/dz 3.4 % steep and its bottom layer at 383.9 Pa against
+/// ρ g (H − z) = 369.4 Pa (3.9 %); DFSPH's 2.7 % steep and 380.0 Pa against 369.2 Pa (2.9 %); both
+/// asserted within 10 %. With Akinci's term alone (before) the slope read 23 % (WCSPH) and 17 %
+/// (DFSPH) steep and the bottom layer about twice its load (DFSPH 682.6 Pa against 373.2 Pa).
+/// Measured max|v|/√(gH) and KE/(MgH): WCSPH 0.011 and 1.8e-6, DFSPH 0.010 and 6.3e-6 (0.067
+/// and 4.5e-5 with Akinci's term: its corners and free surface jittered).
 #[test]
 fn v10_column_settles_to_hydrostatic_rest_with_wcsph() {
-    column_settles("wcsph", Bounds { speed: 0.05, energy: 1e-4, slope: 0.1, bottom: Some(0.1) });
+    column_settles("wcsph", Bounds { speed: 0.05, energy: 1e-4, slope: 0.1, bottom: 0.1 });
 }
 
 #[test]
 fn v10_column_settles_to_hydrostatic_rest_with_dfsph() {
-    column_settles("dfsph", Bounds { speed: 0.1, energy: 3e-4, slope: 0.25, bottom: None });
+    column_settles("dfsph", Bounds { speed: 0.05, energy: 1e-4, slope: 0.1, bottom: 0.1 });
 }
 
 /// The bounds of [`column_settles`]: max|v|/√(gH), KE/(MgH), the interior slope's relative error
-/// and the bottom layer's (`None`: reported only).
+/// and the bottom layer's.
 struct Bounds {
     speed: f64,
     energy: f64,
     slope: f64,
-    bottom: Option<f64>,
+    bottom: f64,
 }
 
 fn column_settles(pressure: &str, bounds: Bounds) {
@@ -83,9 +81,7 @@ friction = 1.0
     };
     let (bottom, bottom_hydrostatic) = layer_pressure(0.0, 0.004);
     eprintln!("V10 {pressure}: max|v|/√(gH) {speed_ratio:.2e}, KE/(MgH) {energy_ratio:.2e}, bottom layer p {bottom:.1} Pa vs ρg(H−z) {bottom_hydrostatic:.1} Pa");
-    if let Some(bound) = bounds.bottom {
-        assert!((bottom / bottom_hydrostatic - 1.0).abs() < bound, "{pressure}: bottom layer p {bottom} Pa against {bottom_hydrostatic} Pa");
-    }
+    assert!((bottom / bottom_hydrostatic - 1.0).abs() < bounds.bottom, "{pressure}: bottom layer p {bottom} Pa against {bottom_hydrostatic} Pa");
     // Least-squares slope of p(z) over the interior layers: hydrostatics says −ρ g.
     let layers: Vec<(f64, f64)> = (2..8)
         .map(|k| {

@@ -39,8 +39,9 @@ fn wax_and_aluminium_stay_in_contact_and_conduct() {
 
 /// 4 cm of a 3000 kg/m³ liquid under 4 cm of a 1000 kg/m³ one in an open box, 0.8 s: each layer's
 /// pressure gradient is its own ρ g within the case's bound, at most one particle has crossed the
-/// interface by more than half a spacing (measured 0 WCSPH, 1 DFSPH), and it is at rest as V10 is
-/// (max|v|/√(gH) under 0.1 and KE/(MgH) under 3e-4, V10's DFSPH bounds in tests/rest.rs).
+/// interface by more than half a spacing (measured 0 with both), and it is at rest as V10 is
+/// (max|v|/√(gH) under 0.05 and KE/(MgH) under 1e-4, tests/rest.rs; measured 0.013 and 1.3e-6
+/// DFSPH, 0.0093 and 5.7e-6 WCSPH).
 #[test]
 fn a_dense_layer_under_a_light_one_rests_with_each_its_own_hydrostatic_gradient() {
     for variant in [Variant::DFSPH_IMPLICIT, Variant::WCSPH_IMPLICIT] {
@@ -49,9 +50,25 @@ fn a_dense_layer_under_a_light_one_rests_with_each_its_own_hydrostatic_gradient(
             assert!(r.error.e2 <= r.bound, "{}: {:.3e} > {:e}", r.series, r.error.e2, r.bound);
             let crossed = metric(&r, "particles on the wrong side of the interface");
             assert!(crossed <= 1.0, "{}: {crossed} particles crossed the interface", r.series);
-            assert!(metric(&r, "max|v| / √(gH)") < 0.1, "{}: {:?}", r.series, r.metrics);
-            assert!(metric(&r, "KE / (M g H)") < 3e-4, "{}: {:?}", r.series, r.metrics);
+            assert!(metric(&r, "max|v| / √(gH)") < 0.05, "{}: {:?}", r.series, r.metrics);
+            assert!(metric(&r, "KE / (M g H)") < 1e-4, "{}: {:?}", r.series, r.metrics);
         }
+    }
+}
+
+/// The same column at the case's finest spacing (2.857 mm, 28 layers) with DFSPH: at rest as V10
+/// is (tests/rest.rs: max|v|/√(gH) under 0.05, KE/(MgH) under 1e-4). When the walls' pressure
+/// first entered the constant-density solve unrelaxed (dfsph::WALL_RELAXATION at 1), its bottom
+/// corners over-corrected and rang from 0.1 s: max|v| 0.71 m/s at 0.15 s and, at the end,
+/// max|v|/√(gH) 0.112 and KE/(MgH) 1.7e-4; measured now
+/// 0.0069 and 3.7e-6.
+#[test]
+fn the_dense_layer_rests_at_the_finest_spacing_with_dfsph() {
+    for r in Case::TwoLayerRest.run(Variant::DFSPH_IMPLICIT, 2).unwrap() {
+        eprintln!("{} {}: error {:.3e} (bound {:e}); {:?}", r.case, r.series, r.error.e2, r.bound, r.metrics);
+        assert!(r.error.e2 <= r.bound, "{}: {:.3e} > {:e}", r.series, r.error.e2, r.bound);
+        assert!(metric(&r, "max|v| / √(gH)") < 0.05, "{}: {:?}", r.series, r.metrics);
+        assert!(metric(&r, "KE / (M g H)") < 1e-4, "{}: {:?}", r.series, r.metrics);
     }
 }
 

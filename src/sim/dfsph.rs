@@ -6,7 +6,8 @@
 //! (Algorithm 3) makes the density predicted at the end of the step equal the rest density.
 //! Both are Jacobi iterations on the same pair form as the WCSPH pressure force,
 //! Δvᵢ = −dt Σⱼ mⱼ (rᵢⱼ κᵢ + κⱼ/rᵢⱼ) ∇Wᵢⱼ − dt κᵢ Σᵦ ρ0ᵢ Vᵦ ∇Wᵢᵦ (κ = p/ρ², rᵢⱼ = mᵢ/mⱼ, Akinci
-//! boundary), so every correction conserves linear and angular momentum between fluid
+//! boundary; the constant-density solve adds the walls' own pressure, [`WallPush`]), so every
+//! correction conserves linear and angular momentum between fluid
 //! particles: mᵢΔvᵢ from j is −dt (mᵢ²κᵢ + mⱼ²κⱼ) ∇Wᵢⱼ. The density is the number-density one
 //! ([`super::density`]), Dρᵢ/Dt = mᵢ Σⱼ (vᵢ − vⱼ)·∇Wᵢⱼ, and the pair form is its consistent
 //! pressure force (Solenthaler & Pajarola 2008), so materials of different density in contact
@@ -22,6 +23,8 @@
 use glam::Vec3;
 use rayon::prelude::*;
 
+use super::neighbours::NeighbourLists;
+use super::pressure::{self, WallExtrapolation};
 use super::rigid::{ColliderContact, RigidClusters};
 use super::sum::ordered_sum_mut;
 use super::view::{BoundaryView, FluidView};
@@ -33,8 +36,9 @@ pub const MIN_NEIGHBOURS_FOR_DIVERGENCE: usize = 20;
 
 /// The force limit dt ≤ c √(particle_spacing / max|a|) with DFSPH, where the pressure is not in
 /// the acceleration: resting contact under gravity needs a smaller c than WCSPH's 0.25. Measured
-/// on V10 (a 4 cm water column, 4 mm spacing, Akinci walls): it settles to rest with
-/// dt = 0.175 √(Δx/g) (3.5 ms) and jitters along the walls at max|v| ≈ 0.25 m/s with 0.25 (5 ms).
+/// on V10 (a 4 cm water column, 4 mm spacing, with Akinci's wall term alone, before the walls
+/// carried their own pressure, [`WallPush`]): it settles to rest with dt = 0.175 √(Δx/g) (3.5 ms)
+/// and jitters along the walls at max|v| ≈ 0.25 m/s with 0.25 (5 ms); not remeasured since.
 pub const FORCE_COEFFICIENT: f64 = 0.15;
 
 /// The constant-density solve removes at most this much compression (as a fraction of rest
@@ -43,6 +47,14 @@ pub const FORCE_COEFFICIENT: f64 = 0.15;
 /// otherwise be pushed apart in one step with velocities that scale as 1/dt, which no smaller
 /// step can keep under half a support radius of travel.
 pub const MAX_COMPRESSION_REMOVED_PER_STEP: f32 = 0.05;
+
+/// The share of the change of the walls' pressure toward its extrapolation that one
+/// constant-density iteration applies ([`WallPush`]): a relaxed Jacobi update, as IISPH's ω = 0.5
+/// (Ihmsen et al. 2014). The stiffness factor αᵢ counts the walls' response to κᵢ once (Akinci's
+/// term), and the extrapolated p_b answers the same κ of its fluid neighbours again, so at 1 the
+/// walls over-corrected: `two-layer-rest` at 2.857 mm (3000 under 1000 kg/m³) rang from its bottom
+/// corners to max|v| 0.71 m/s and a 24 % density error at 0.15 s; at 0.5 it stays at rest.
+pub const WALL_RELAXATION: f32 = 0.5;
 
 /// The constant-density solve always takes at least this many iterations (Bender & Koschier
 /// 2017, Algorithm 3: l < 2). Those it takes with the mean already within the tolerance
@@ -100,6 +112,12 @@ pub struct DfsphScratch {
     /// Rows a divergence solve with rigid clusters leaves as they are: held rows and the
     /// members of bodies resting on a collider ([`RigidStep`]).
     fixed: Vec<bool>,
+    /// pᵢ = ρᵢ² Σ κᵢ of the constant-density solve so far, Pa: what the walls extrapolate.
+    applied_pressure: Vec<f32>,
+    /// The walls' pressure p_b the constant-density solve has applied so far, Pa ([`WallPush`]).
+    wall_pressure: Vec<f32>,
+    /// The change of p_b that the current iteration applies, Pa.
+    wall_pressure_change: Vec<f32>,
 }
 
 impl DfsphScratch {
@@ -109,8 +127,11 @@ impl DfsphScratch {
         &self.gain
     }
 
-    /// Bytes per particle: α, κ, Σκ, the gain, the rate and the fixed rows ([`super::memory`]).
-    pub const BYTES_PER_PARTICLE: usize = 5 * size_of::<f32>() + size_of::<bool>();
+    /// Bytes per particle: α, κ, Σκ, the gain, the rate, the applied pressure and the fixed rows
+    /// ([`super::memory`]).
+    pub const BYTES_PER_PARTICLE: usize = 6 * size_of::<f32>() + size_of::<bool>();
+    /// Bytes per boundary particle: the walls' pressure and its change ([`WallPush`]).
+    pub const BYTES_PER_BOUNDARY_PARTICLE: usize = 2 * size_of::<f32>();
     /// Bytes per fluid pair: the pair gradient.
     pub const BYTES_PER_PAIR: usize = size_of::<Vec3>();
     /// Bytes per fluid–boundary pair: the wall gradient.
@@ -220,7 +241,7 @@ pub fn solve_divergence(
         if converged || report.iterations >= control.max_iterations {
             return report;
         }
-        correct(pairs, kappa, &[], if rigid.is_some() { fixed } else { held }, dt, velocity);
+        correct(pairs, kappa, &[], if rigid.is_some() { fixed } else { held }, None, dt, velocity);
         if let Some(bodies) = rigid {
             bodies.clusters.project(fluid.position, fluid.mass, velocity);
         }
@@ -321,10 +342,34 @@ pub struct DensityStep<'a> {
     pub rigid: &'a RigidClusters,
     /// Rows whose velocity is given (held particles; empty: none).
     pub held: &'a [bool],
+    /// Each boundary particle's fluid neighbours, for the walls' pressure ([`WallPush`]).
+    pub wall_fluid: &'a NeighbourLists,
+    /// Gravity, m/s² (the walls' hydrostatic extrapolation).
+    pub gravity: Vec3,
     /// The step, s.
     pub dt: f32,
     /// Stopping rules.
     pub control: PressureControl,
+}
+
+/// The walls' own pressure in the constant-density solve. With Akinci's boundary term alone a
+/// wall pushes a particle with that particle's κᵢ, half the symmetric pair's push, so a column
+/// stood on its bottom layer at 1.83–1.87 ρ g H and read its interior pressure gradient 21–29 %
+/// steep (V10). Each boundary particle also carries the pressure extrapolated from its fluid
+/// neighbours, p_b = Σ_f (p_f + ρ_f g·(x_b − x_f)) W_bf / Σ_f W_bf (Adami, Hu & Adams 2012,
+/// eq. 27; [`pressure::boundary_pressure`], as WCSPH's walls), the pair term κᵢ + p_b/ρ0ᵢ² as
+/// between fluid particles. The solve's pressure grows over its iterations, pᵢ = ρᵢ² Σ κᵢ, and p_b
+/// is extrapolated from that sum after each iteration; each iteration moves the walls' applied
+/// pressure the share [`WALL_RELAXATION`] of the way to it and pushes with that change, so the
+/// pushes add up to the applied p_b.
+/// Rigid members take no part: a body's push on a collider is its own
+/// ([`RigidClusters::pressure_gain`]), and they are left out of the mean.
+#[derive(Clone, Copy)]
+struct WallPush<'a> {
+    /// The change of each boundary particle's p_b this iteration, Pa.
+    change: &'a [f32],
+    /// Rows that get no wall pressure (the rigid members).
+    excluded: &'a [bool],
 }
 
 /// The pair gradients of one solve and the views they belong to.
@@ -358,13 +403,19 @@ pub fn solve_density(
     pressure: &mut Vec<f32>,
     scratch: &mut DfsphScratch,
 ) -> PressureReport {
-    let DensityStep { density, rigid, held, dt, control } = step;
+    let DensityStep { density, rigid, held, wall_fluid, gravity, dt, control } = step;
     let rigid_motion = rigid.cluster_count() > 0;
     let mut report = PressureReport::default();
     scratch.kappa_sum.fill(0.0);
+    scratch.applied_pressure.resize(density.len(), 0.0);
+    scratch.wall_pressure.clear();
+    scratch.wall_pressure.resize(boundary.position.len(), 0.0);
+    let from = WallExtrapolation { wall_fluid, excluded: &rigid.rigid, gravity };
     let inverse_dt_squared = 1.0 / (dt * dt);
     loop {
-        let DfsphScratch { fluid_gradient, wall_gradient, factor, kappa, kappa_sum, gain, rate, .. } = &mut *scratch;
+        let DfsphScratch {
+            fluid_gradient, wall_gradient, factor, kappa, kappa_sum, gain, rate, applied_pressure, wall_pressure, wall_pressure_change, ..
+        } = &mut *scratch;
         let pairs = Pairs { fluid, boundary, fluid_gradient, wall_gradient };
         let velocity_now = &*velocity;
         let compression = |i: usize, rate: f32| {
@@ -391,7 +442,15 @@ pub fn solve_density(
         if rigid_motion {
             rigid.pressure_gain(kappa, fluid.mass, gain);
         }
-        correct(pairs, kappa, if rigid_motion { gain } else { &[] }, held, dt, velocity);
+        applied_pressure.par_iter_mut().enumerate().for_each(|(i, p)| *p = density[i] * density[i] * kappa_sum[i]);
+        pressure::boundary_pressure(fluid, boundary, from, density, applied_pressure, wall_pressure_change);
+        wall_pressure_change.par_iter_mut().zip(wall_pressure.par_iter_mut()).for_each(|(change, applied)| {
+            let target = *change;
+            *change = WALL_RELAXATION * (target - *applied);
+            *applied += *change;
+        });
+        let walls = WallPush { change: wall_pressure_change, excluded: &rigid.rigid };
+        correct(pairs, kappa, if rigid_motion { gain } else { &[] }, held, Some(walls), dt, velocity);
         if rigid_motion {
             rigid.project(fluid.position, fluid.mass, velocity);
         }
@@ -417,8 +476,9 @@ fn density_rate(pairs: Pairs<'_>, velocity: &[Vec3], i: usize) -> f32 {
 /// particle reads the neighbours' κ and writes only its own velocity. The gains gᵢ (empty: all
 /// one) scale the push of the colliders only: a fluid pair keeps the same κ on both sides, so the
 /// push between particles (and between bodies) stays antisymmetric and conserves momentum.
-/// Rows with `fixed[i]` (empty: none) are left as they are.
-fn correct(pairs: Pairs<'_>, kappa: &[f32], wall_gain: &[f32], fixed: &[bool], dt: f32, velocity: &mut [Vec3]) {
+/// With `walls`, the boundary particles push with their own change of pressure too,
+/// −dt Σᵦ (Δp_b/ρ0ᵢ²) ρ0ᵢVᵦ∇Wᵢᵦ. Rows with `fixed[i]` (empty: none) are left as they are.
+fn correct(pairs: Pairs<'_>, kappa: &[f32], wall_gain: &[f32], fixed: &[bool], walls: Option<WallPush<'_>>, dt: f32, velocity: &mut [Vec3]) {
     let Pairs { fluid, boundary, fluid_gradient, wall_gradient } = pairs;
     velocity.par_iter_mut().enumerate().for_each(|(i, v)| {
         if fixed.get(i).copied().unwrap_or(false) {
@@ -433,8 +493,15 @@ fn correct(pairs: Pairs<'_>, kappa: &[f32], wall_gain: &[f32], fixed: &[bool], d
             let ratio = fluid.mass_ratio(i, j as usize);
             push += (ratio * ki + kappa[j as usize] / ratio) * *g;
         }
+        let wall_row = boundary.neighbours.row(wall_gradient, i);
         if ki != 0.0 {
-            push += wall_ki * boundary.neighbours.row(wall_gradient, i).iter().copied().sum::<Vec3>();
+            push += wall_ki * wall_row.iter().copied().sum::<Vec3>();
+        }
+        if let Some(WallPush { change, .. }) = walls.filter(|w| !w.excluded.get(i).copied().unwrap_or(false)) {
+            let inverse_rest_squared = 1.0 / (fluid.rest_density[i] * fluid.rest_density[i]);
+            for (g, &b) in wall_row.iter().zip(boundary.neighbours.of(i)) {
+                push += change[b as usize] * inverse_rest_squared * *g;
+            }
         }
         *v -= dt * push;
     });

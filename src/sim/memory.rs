@@ -16,6 +16,7 @@ use std::f64::consts::PI;
 
 use glam::Vec3;
 
+use super::dfsph::DfsphScratch;
 use super::neighbours::{NeighbourLists, SpatialGrid};
 use super::particles::{Boundary, Particles};
 use super::scratch::Scratch;
@@ -109,22 +110,23 @@ impl Methods {
         NeighbourLists::BYTES_PER_PAIR + Scratch::bytes_per_pair(self)
     }
 
-    /// Bytes per fluid–boundary pair that live through a run.
+    /// Bytes per fluid–boundary pair that live through a run: with motion, the pair is also kept
+    /// transposed, in each boundary particle's list of fluid neighbours.
     pub fn bytes_per_wall_pair(&self) -> usize {
-        NeighbourLists::BYTES_PER_PAIR + Scratch::bytes_per_wall_pair(self) + if self.wcsph() { NeighbourLists::BYTES_PER_PAIR } else { 0 }
-    }
-
-    /// WCSPH (with motion): the boundary particles carry a pressure, from their fluid neighbours'
-    /// lists ([`super::pressure::boundary_pressure`]).
-    fn wcsph(&self) -> bool {
-        self.motion && !self.dfsph
+        let transposed = if self.motion { NeighbourLists::BYTES_PER_PAIR } else { 0 };
+        NeighbourLists::BYTES_PER_PAIR + Scratch::bytes_per_wall_pair(self) + transposed
     }
 
     /// Bytes per boundary particle: its arrays, its entry and table share in the boundary grid,
-    /// and with WCSPH its pressure and the row offset of its fluid neighbours.
+    /// and with motion the row offset of its fluid neighbours and its pressure
+    /// ([`super::pressure::boundary_pressure`]; DFSPH also keeps the change of an iteration).
     pub fn bytes_per_boundary_particle(&self) -> usize {
-        let wcsph = if self.wcsph() { size_of::<f32>() + NeighbourLists::BYTES_PER_ROW } else { 0 };
-        Boundary::BYTES_PER_PARTICLE + SpatialGrid::BYTES_PER_ENTRY + SpatialGrid::BYTES_PER_SLOT / 2 + wcsph
+        let pressure = match (self.motion, self.dfsph) {
+            (false, _) => 0,
+            (true, false) => size_of::<f32>() + NeighbourLists::BYTES_PER_ROW,
+            (true, true) => DfsphScratch::BYTES_PER_BOUNDARY_PARTICLE + NeighbourLists::BYTES_PER_ROW,
+        };
+        Boundary::BYTES_PER_PARTICLE + SpatialGrid::BYTES_PER_ENTRY + SpatialGrid::BYTES_PER_SLOT / 2 + pressure
     }
 
     /// The largest temporary, per particle with `pairs_per_particle` fluid pairs: building the fluid

@@ -289,7 +289,7 @@ pub struct Neighbourhood {
     pub fluid: NeighbourLists,
     /// Particle–boundary neighbours.
     pub boundary: NeighbourLists,
-    /// The fluid neighbours of each boundary particle (`boundary` transposed; WCSPH only, for
+    /// The fluid neighbours of each boundary particle (`boundary` transposed; with motion, for
     /// [`super::pressure::boundary_pressure`]).
     pub wall_fluid: NeighbourLists,
 }

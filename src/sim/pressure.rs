@@ -37,17 +37,17 @@ pub fn tait_pressure(density: &[f32], rest_density: &[f32], sound_speed: f32, pr
 /// weight with half the symmetric pair's push, so the fluid layer on a wall sat at about twice
 /// its hydrostatic pressure, and on a ground that excess pushed a spreading melt outward.
 ///
-/// Reads the positions of `fluid` and `boundary`, `wall_fluid` (each boundary particle's fluid
-/// neighbours), `density`, `pressure` and `gravity` (m/s²); writes `boundary_pressure` (Pa).
+/// Reads the positions of `fluid` and `boundary`, `from` (the lists, the rows left out, gravity),
+/// `density` and `pressure`; writes `boundary_pressure` (Pa).
 pub fn boundary_pressure(
     fluid: FluidView<'_>,
     boundary: BoundaryView<'_>,
-    wall_fluid: &NeighbourLists,
+    from: WallExtrapolation<'_>,
     density: &[f32],
     pressure: &[f32],
-    gravity: Vec3,
     boundary_pressure: &mut Vec<f32>,
 ) {
+    let WallExtrapolation { wall_fluid, excluded, gravity } = from;
     boundary_pressure.resize(boundary.position.len(), 0.0);
     let kernel = fluid.kernel;
     boundary_pressure.par_iter_mut().enumerate().for_each(|(b, pb)| {
@@ -55,6 +55,9 @@ pub fn boundary_pressure(
         let (mut weighted, mut weights) = (0.0f32, 0.0f32);
         for &f in wall_fluid.of(b) {
             let f = f as usize;
+            if excluded.get(f).copied().unwrap_or(false) {
+                continue;
+            }
             let offset = fluid.wall_offset(fluid.position[f], xb);
             let weight = kernel.value(offset.length());
             weighted += (pressure[f] - density[f] * gravity.dot(offset)) * weight;
@@ -62,6 +65,19 @@ pub fn boundary_pressure(
         }
         *pb = if weights > 0.0 { (weighted / weights).max(0.0) } else { 0.0 };
     });
+}
+
+/// What [`boundary_pressure`] extrapolates from.
+#[derive(Debug, Clone, Copy)]
+pub struct WallExtrapolation<'a> {
+    /// Each boundary particle's fluid neighbours ([`NeighbourLists::transpose_into`] of the
+    /// fluid–boundary lists).
+    pub wall_fluid: &'a NeighbourLists,
+    /// Rows left out of the mean (empty: none): DFSPH's rigid members, whose push on a
+    /// collider is the body's ([`super::rigid::RigidClusters::pressure_gain`]).
+    pub excluded: &'a [bool],
+    /// Gravity, m/s².
+    pub gravity: Vec3,
 }
 
 /// Symmetric pressure acceleration of particle `i`:

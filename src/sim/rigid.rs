@@ -448,7 +448,8 @@ pub struct ColliderContact<'a> {
     /// The step's pressure of each particle, Pa.
     pub pressure: &'a [f32],
     /// The pressure of each boundary particle in the pressure force (WCSPH,
-    /// [`super::pressure::boundary_pressure`]); empty where the push is Akinci's term alone (DFSPH).
+    /// [`super::pressure::boundary_pressure`]); empty where a rigid member's push on a collider is
+    /// Akinci's term alone (DFSPH, whose walls' pressure leaves the members out).
     pub boundary_pressure: &'a [f32],
     /// Densities at the start of the step, kg/m³.
     pub density: &'a [f32],

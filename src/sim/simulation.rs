@@ -698,7 +698,7 @@ impl Simulation {
             let periodicity = &settings.periodicity;
             find_neighbours(&particles.position, Some(&neighbourhood.grid), &neighbourhood.grid, support_radius, true, periodicity, &mut neighbourhood.fluid);
             find_neighbours(&particles.position, Some(&neighbourhood.grid), boundary_grid, support_radius, false, periodicity, &mut neighbourhood.boundary);
-            if settings.pressure == PressureSolver::Wcsph {
+            if settings.motion {
                 neighbourhood.boundary.transpose_into(boundary.len(), &mut neighbourhood.wall_fluid);
             }
         });
@@ -810,8 +810,8 @@ impl Simulation {
         if wcsph {
             Self::timed(times, Stage::Pressure, || {
                 pressure::tait_pressure(&scratch.density, &self.rest_density, settings.sound_speed, &mut scratch.pressure);
-                let wall_fluid = &self.neighbourhood.wall_fluid;
-                pressure::boundary_pressure(fluid, walls, wall_fluid, &scratch.density, &scratch.pressure, settings.gravity, &mut scratch.boundary_pressure);
+                let from = pressure::WallExtrapolation { wall_fluid: &self.neighbourhood.wall_fluid, excluded: &[], gravity: settings.gravity };
+                pressure::boundary_pressure(fluid, walls, from, &scratch.density, &scratch.pressure, &mut scratch.boundary_pressure);
             });
         }
         let terms = ViscousTerms {
@@ -1079,7 +1079,8 @@ impl Simulation {
                         }
                     });
                 }
-                let density_step = dfsph::DensityStep { density, rigid, held, dt: step, control: settings.pressure_control };
+                let wall_fluid = &neighbourhood.wall_fluid;
+                let density_step = dfsph::DensityStep { density, rigid, held, wall_fluid, gravity: settings.gravity, dt: step, control: settings.pressure_control };
                 if pressure_first {
                     let report = Self::constant_density_pass(fluid, walls, density_step, &mut particles.velocity, pressure, dfsph_scratch, times);
                     counters.count_density_solve(report);
