@@ -38,7 +38,9 @@ pub const MIN_NEIGHBOURS_FOR_DIVERGENCE: usize = 20;
 /// the acceleration: resting contact under gravity needs a smaller c than WCSPH's 0.25. Measured
 /// on V10 (a 4 cm water column, 4 mm spacing, with Akinci's wall term alone, before the walls
 /// carried their own pressure, [`WallPush`]): it settles to rest with dt = 0.175 √(Δx/g) (3.5 ms)
-/// and jitters along the walls at max|v| ≈ 0.25 m/s with 0.25 (5 ms); not remeasured since.
+/// and jitters along the walls at max|v| ≈ 0.25 m/s with 0.25 (5 ms). Remeasured with the walls'
+/// pressure (`validate --quick`, 4 mm): at 0.25 V10 with explicit viscosity still ends at
+/// max|v|/√(gH) 0.25 and KE/(MgH) 2.9e-3, `two-layer-rest` at 0.27–0.32 (0.15: 0.010–0.014).
 pub const FORCE_COEFFICIENT: f64 = 0.15;
 
 /// The constant-density solve removes at most this much compression (as a fraction of rest
