@@ -176,6 +176,16 @@ fn neighbour_grid_matches_brute_force() {
     let lists = both_ways(&points, &wall_grid, radius, false, &Periodicity::NONE);
     let wall_pairs = assert_rows(&lists, &brute_force(&points, &walls, radius, false, &Periodicity::NONE));
     assert!(wall_pairs > 500, "the test must exercise pairs into the other set ({wall_pairs})");
+    // Transposed (each wall point's fluid neighbours, the walls' pressure): rows in ascending
+    // order, exactly the brute-force pairs the other way round, reusing a list that held more.
+    let mut transposed = lists.clone();
+    lists.transpose_into(walls.len(), &mut transposed);
+    let expected = brute_force(&walls, &points, radius, false, &Periodicity::NONE);
+    assert_eq!(transposed.offsets.len(), walls.len() + 1);
+    for (b, row) in expected.iter().enumerate() {
+        assert_eq!(transposed.of(b), &row[..], "wall point {b}");
+    }
+    assert_eq!(transposed.pair_count(), wall_pairs);
 }
 
 /// With periodic x and z the grid finds exactly the pairs a brute-force minimum-image search

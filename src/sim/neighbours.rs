@@ -259,13 +259,17 @@ impl NeighbourLists {
             out.offsets[b + 1] += out.offsets[b];
         }
         out.indices.resize(self.indices.len(), 0);
-        let mut next: Vec<u32> = out.offsets[..targets].to_vec();
+        // Each row's start serves as its write cursor; once filled, it holds the next row's
+        // start, so shifting the offsets by one restores them (no second array per step).
         for (i, w) in self.offsets.windows(2).enumerate() {
             for &b in &self.indices[w[0] as usize..w[1] as usize] {
-                out.indices[next[b as usize] as usize] = i as u32;
-                next[b as usize] += 1;
+                let cursor = &mut out.offsets[b as usize];
+                out.indices[*cursor as usize] = i as u32;
+                *cursor += 1;
             }
         }
+        out.offsets.copy_within(..targets, 1);
+        out.offsets[0] = 0;
     }
 
     /// `values` (one per stored pair) split into per-particle rows, to fill them in parallel.

@@ -664,8 +664,8 @@ impl Simulation {
         Ok((dt, retries, landed))
     }
 
-    /// Stage 1: the grid and the fluid and boundary neighbour lists (with WCSPH also each
-    /// boundary particle's fluid neighbours), reordering the particles along the Morton curve
+    /// Stage 1: the grid and the fluid and boundary neighbour lists (with motion also each
+    /// boundary particle's fluid neighbours, for the walls' pressure), reordering the particles along the Morton curve
     /// every [`REORDER_INTERVAL`] steps (with every per-particle array that outlives a step).
     /// Without motion the lists never change and are built once.
     fn update_neighbours(&mut self) {

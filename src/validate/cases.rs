@@ -280,8 +280,9 @@ impl Case {
             Case::HeapAtRest | Case::HeapSlump | Case::ContactMomentum => vec![Variant::DFSPH_IMPLICIT, Variant::WCSPH_IMPLICIT],
             // WCSPH's incline (the same numbers at 10 across, 8 times the wall time) is in the tests.
             Case::Incline => vec![Variant::DFSPH_IMPLICIT],
-            // WCSPH's current took 1,162 s at 14 across (33,634 steps against DFSPH's 1,725) and
-            // 3,554 s at 24 (58,093 steps): measured by hand (issue 11's notes), not in the suite.
+            // WCSPH's current took 1,162 s at 14 across (33,634 steps against DFSPH's 1,725; 441 s
+            // with nothing beside it) and 3,554 s at 24 (58,093 steps): measured by hand (issue
+            // 11's notes), not in the suite.
             Case::HuppertCurrent => vec![Variant::DFSPH_IMPLICIT],
             Case::NusseltFilm => vec![Variant::DFSPH_IMPLICIT, Variant::WCSPH_IMPLICIT],
             Case::TwoDensityContact => vec![Variant::DFSPH_IMPLICIT, Variant::WCSPH_IMPLICIT],
