@@ -227,10 +227,12 @@ pub fn huppert_front_rate(gravity: f64, volume: f64, kinematic_viscosity: f64) -
 /// at least twice the radius Huppert's rate gives at the last time (the cylinder's edge on a
 /// face), on a precursor film 10⁻⁵ of the height thick (the moving front's usual
 /// regularisation). The front is where h falls to 1 % of its
-/// height on the axis, interpolated between cells. It answers whether Huppert's asymptotic rate
-/// already holds over a finite window after a release from rest: from the validate case's
-/// cylinder it gives r_N⁸ a slope within 1 % of it over 2–6 s.
-pub fn huppert_lubrication_fronts(gravity: f64, kinematic_viscosity: f64, radius: f64, height: f64, times: &[f64], cells: usize) -> Vec<f64> {
+/// height on the axis, interpolated between cells; the second-moment front is √(7⟨r²⟩/3) of
+/// the volume above the film, the r_N that Huppert's profile (1 − r²/r_N²)^⅓ has for that
+/// moment. It answers whether Huppert's asymptotic rate already holds over a finite window after
+/// a release from rest: from the validate case's cylinder both fronts give r_N⁸ a slope within
+/// 1 % of it over 2–6 s.
+pub fn huppert_lubrication_fronts(gravity: f64, kinematic_viscosity: f64, radius: f64, height: f64, times: &[f64], cells: usize) -> Vec<LubricationFront> {
     let volume = std::f64::consts::PI * radius * radius * height;
     let last = times.last().copied().unwrap_or(0.0);
     let extent = 2.0 * (huppert_front_rate(gravity, volume, kinematic_viscosity) * last).powf(0.125).max(radius);
@@ -262,9 +264,22 @@ pub fn huppert_lubrication_fronts(gravity: f64, kinematic_viscosity: f64, radius
         }
         let threshold = 0.01 * thickness[0];
         let edge = (0..cells - 1).rev().find(|&k| thickness[k] > threshold).unwrap_or(0);
-        fronts.push(centre(edge) + (thickness[edge] - threshold) / (thickness[edge] - thickness[edge + 1]) * width);
+        let front = centre(edge) + (thickness[edge] - threshold) / (thickness[edge] - thickness[edge + 1]) * width;
+        // Each cell's volume per radian and width, above the film.
+        let volume = |k: usize| (thickness[k] - film) * centre(k);
+        let mean_square = (0..cells).map(|k| volume(k) * centre(k) * centre(k)).sum::<f64>() / (0..cells).map(volume).sum::<f64>();
+        fronts.push(LubricationFront { front, moment_front: (7.0 / 3.0 * mean_square).sqrt() });
     }
     fronts
+}
+
+/// The front of a lubrication current at one time ([`huppert_lubrication_fronts`]), m.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct LubricationFront {
+    /// Where the height falls to 1 % of its height on the axis.
+    pub front: f64,
+    /// √(7⟨r²⟩/3) of the current's volume: Huppert's r_N for that second moment.
+    pub moment_front: f64,
 }
 
 #[cfg(test)]
@@ -274,18 +289,23 @@ mod tests {
     /// The validate case's cylinder (R0 = H = 6.8 cm, ν = 0.1 m²/s): the lubrication front's
     /// r_N⁸ grows at Huppert's rate over 2–6 s to within 2 % (measured 1.038 on 200 cells,
     /// 1.0099 on 400, 1.0081 on 800), and r_N at 6 s is Huppert's from t = 0 to 1 % (0.1296 m
-    /// against 0.1291 on 400 cells).
+    /// against 0.1291 on 400 cells). The second-moment front's slope is Huppert's within 1 %
+    /// (0.998 on 400 cells in an independent NumPy transcription of the same scheme).
     #[test]
     fn lubrication_current_spreads_at_hupperts_rate() {
         let (g, nu, r0) = (9.81, 0.1, 0.068);
         let times: Vec<f64> = (8..=24).map(|k| 0.25 * f64::from(k)).collect();
         let fronts = huppert_lubrication_fronts(g, nu, r0, r0, &times, 400);
-        let points: Vec<(f64, f64)> = times.iter().zip(&fronts).map(|(&t, &r)| (t, r.powi(8))).collect();
-        let slope = crate::validate::cases::least_squares_slope(&points);
+        let slope_of = |radius: &dyn Fn(&LubricationFront) -> f64| {
+            let points: Vec<(f64, f64)> = times.iter().zip(&fronts).map(|(&t, f)| (t, radius(f).powi(8))).collect();
+            crate::validate::cases::least_squares_slope(&points)
+        };
         let rate = huppert_front_rate(g, std::f64::consts::PI * r0.powi(3), nu);
-        eprintln!("lubrication: r_N⁸ slope / Huppert's {:.4}, r_N(6 s) {:.4} m", slope / rate, fronts.last().copied().unwrap_or(0.0));
+        let (slope, moment_slope) = (slope_of(&|f| f.front), slope_of(&|f| f.moment_front));
+        let last = fronts.last().map_or(0.0, |f| f.front);
+        eprintln!("lubrication: r_N⁸ slope / Huppert's {:.4} (second moment {:.4}), r_N(6 s) {last:.4} m", slope / rate, moment_slope / rate);
         assert!((slope / rate - 1.0).abs() < 0.02, "slope / Huppert's {}", slope / rate);
-        let last = fronts.last().copied().unwrap_or(0.0);
+        assert!((moment_slope / rate - 1.0).abs() < 0.01, "second-moment slope / Huppert's {}", moment_slope / rate);
         assert!((last / (rate * 6.0).powf(0.125) - 1.0).abs() < 0.01, "r_N(6 s) {last}");
     }
 
