@@ -90,11 +90,11 @@ fn a_viscous_current_spreads_at_hupperts_rate() {
     }
 }
 
-/// Slow tier (`cargo test --release --test validate_flow -- --ignored`, about 70 minutes on 2
+/// Slow tier (`cargo test --release --test validate_flow -- --ignored`, about 80 minutes on 2
 /// cores): `huppert-current` with WCSPH at 14 across (441 s alone), and both solvers at 24
-/// across, where the bound is issue 11's 10 %.
+/// across (DFSPH 654 s, WCSPH 3,554–3,957 s), where the bound is issue 11's 10 %.
 #[test]
-#[ignore = "slow tier: WCSPH's Huppert current and both solvers at 24 across (about 70 minutes); run with --ignored"]
+#[ignore = "slow tier: WCSPH's Huppert current and both solvers at 24 across (about 80 minutes); run with --ignored"]
 fn both_solvers_spread_at_hupperts_rate_at_the_issues_resolution() {
     for r in coarsest(Case::HuppertCurrent, Variant::WCSPH_IMPLICIT) {
         assert!(r.error.e2 < r.bound, "{}: |slope / exact − 1| = {}", r.series, r.error.e2);

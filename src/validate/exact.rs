@@ -266,8 +266,8 @@ pub fn huppert_lubrication_fronts(gravity: f64, kinematic_viscosity: f64, radius
         let edge = (0..cells - 1).rev().find(|&k| thickness[k] > threshold).unwrap_or(0);
         let front = centre(edge) + (thickness[edge] - threshold) / (thickness[edge] - thickness[edge + 1]) * width;
         // Each cell's volume per radian and width, above the film.
-        let volume = |k: usize| (thickness[k] - film) * centre(k);
-        let mean_square = (0..cells).map(|k| volume(k) * centre(k) * centre(k)).sum::<f64>() / (0..cells).map(volume).sum::<f64>();
+        let cell_volume = |k: usize| (thickness[k] - film) * centre(k);
+        let mean_square = (0..cells).map(|k| cell_volume(k) * centre(k) * centre(k)).sum::<f64>() / (0..cells).map(cell_volume).sum::<f64>();
         fronts.push(LubricationFront { front, moment_front: (7.0 / 3.0 * mean_square).sqrt() });
     }
     fronts
