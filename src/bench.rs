@@ -89,6 +89,12 @@ pub struct BenchResult {
     pub mean_dt: f64,
     /// ms per step per stage (`None`: the stage is off).
     pub stage_ms_per_step: Vec<(String, Option<f64>)>,
+    /// DFSPH constant-density iterations per measured step.
+    pub pressure_iterations_per_step: f64,
+    /// DFSPH divergence iterations per measured step.
+    pub divergence_iterations_per_step: f64,
+    /// Implicit viscosity CG iterations per measured step.
+    pub cg_iterations_per_step: f64,
 }
 
 /// All results, with the machine's core count and the threads used.
@@ -140,6 +146,7 @@ impl BenchReport {
                 })
                 .collect();
             out.push_str(&format!("    ms/step by stage: {}\n", stages.join(", ")));
+            out.push_str(&format!("    {}\n", r.iterations_line()));
         }
         if !self.stiff.is_empty() {
             out.push_str(&stiff::table(&self.stiff));
@@ -166,12 +173,23 @@ impl BenchReport {
     }
 }
 
+impl BenchResult {
+    /// The solvers' iterations per step, as the tables print them.
+    pub fn iterations_line(&self) -> String {
+        format!(
+            "iterations/step: pressure {:.1}, divergence {:.1}, viscosity CG {:.1}",
+            self.pressure_iterations_per_step, self.divergence_iterations_per_step, self.cg_iterations_per_step
+        )
+    }
+}
+
 /// Times `steps` steps (after two warm-up steps) of a simulation.
 pub fn measure(name: &str, simulation: &mut Simulation, steps: u32) -> Result<BenchResult, Error> {
     for _ in 0..2 {
         simulation.step(f64::INFINITY)?;
     }
     let before = *simulation.run_times();
+    let work_before = simulation.solver_work();
     let started = Instant::now();
     let mut simulated = 0.0;
     for _ in 0..steps {
@@ -179,6 +197,8 @@ pub fn measure(name: &str, simulation: &mut Simulation, steps: u32) -> Result<Be
     }
     let wall_seconds = started.elapsed().as_secs_f64();
     let after = *simulation.run_times();
+    let work_after = simulation.solver_work();
+    let per_step = |after: u32, before: u32| f64::from(after - before) / f64::from(steps);
     let stage_ms_per_step = Stage::ALL
         .iter()
         .filter(|&&s| s != Stage::Export)
@@ -202,6 +222,9 @@ pub fn measure(name: &str, simulation: &mut Simulation, steps: u32) -> Result<Be
         particle_steps_per_second: particles as f64 * f64::from(steps) / wall_seconds,
         mean_dt: simulated / f64::from(steps),
         stage_ms_per_step,
+        pressure_iterations_per_step: per_step(work_after.pressure_iterations, work_before.pressure_iterations),
+        divergence_iterations_per_step: per_step(work_after.divergence_iterations, work_before.divergence_iterations),
+        cg_iterations_per_step: per_step(work_after.cg_iterations, work_before.cg_iterations),
     })
 }
 

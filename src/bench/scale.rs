@@ -109,6 +109,7 @@ pub fn table(results: &[ScaleResult]) -> String {
             })
             .collect();
         out.push_str(&format!("    ms/step by stage: {}\n", stages.join(", ")));
+        out.push_str(&format!("    {}\n", r.steps.iterations_line()));
     }
     out
 }

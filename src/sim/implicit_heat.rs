@@ -26,8 +26,8 @@
 
 use rayon::prelude::*;
 
+use super::cg::{self, SolveReport};
 use super::heat::{self, HeatTerms};
-use super::sum::ordered_sum;
 use super::view::{BoundaryView, FluidView};
 use super::viscosity::PAIR_REGULARISATION;
 
@@ -52,27 +52,16 @@ pub struct HeatSolverScratch {
     capacity: Vec<f64>,
     /// Diagonal of C + τ L, J/K.
     diagonal: Vec<f64>,
+    /// ΔT, K.
     change: Vec<f64>,
-    residual: Vec<f64>,
-    direction: Vec<f64>,
-    preconditioned: Vec<f64>,
-    product: Vec<f64>,
+    vectors: cg::Vectors<f64>,
 }
 
 impl HeatSolverScratch {
-    /// Bytes per particle: gᵢ, eᵢ, Cᵢ, the diagonal and the five CG vectors ([`super::memory`]).
-    pub const BYTES_PER_PARTICLE: usize = 9 * size_of::<f64>();
+    /// Bytes per particle: gᵢ, eᵢ, Cᵢ, the diagonal, ΔT and the four CG vectors ([`super::memory`]).
+    pub const BYTES_PER_PARTICLE: usize = 5 * size_of::<f64>() + cg::Vectors::<f64>::BYTES_PER_ROW;
     /// Bytes per fluid pair: the conductance.
     pub const BYTES_PER_PAIR: usize = size_of::<f64>();
-}
-
-/// The outcome of one solve.
-#[derive(Debug, Clone, Copy, Default, PartialEq)]
-pub struct HeatSolveReport {
-    /// CG iterations taken.
-    pub iterations: u32,
-    /// Final ‖r‖ / ‖τ q(T)‖.
-    pub relative_residual: f64,
 }
 
 /// Fills Gᵢⱼ, gᵢ, eᵢ and Cᵢ from the positions, densities and start-of-step temperatures.
@@ -151,19 +140,38 @@ fn heat_flow(fluid: FluidView<'_>, scratch: &HeatSolverScratch, temperature: &[f
     });
 }
 
-/// ((C + τ L) x)ᵢ for every particle, into `out`.
-fn apply(fluid: FluidView<'_>, scratch_parts: (&[f64], &[f64], &[f64]), thermal_dt: f64, x: &[f64], out: &mut [f64]) {
-    let (pair_conductance, external_conductance, capacity) = scratch_parts;
-    out.par_iter_mut().enumerate().for_each(|(i, o)| {
-        let start = fluid.neighbours.offsets[i] as usize;
-        let xi = x[i];
-        let laplacian: f64 = fluid.neighbours.of(i).iter().enumerate().map(|(k, &j)| pair_conductance[start + k] * (xi - x[j as usize])).sum();
-        *o = capacity[i] * xi + thermal_dt * (laplacian + external_conductance[i] * xi);
-    });
+/// C + τ L with its diagonal as the preconditioner (Jacobi): the system [`solve`] hands to
+/// [`cg::solve`], in the unweighted product.
+struct HeatSystem<'a> {
+    fluid: FluidView<'a>,
+    pair_conductance: &'a [f64],
+    external_conductance: &'a [f64],
+    capacity: &'a [f64],
+    diagonal: &'a [f64],
+    thermal_dt: f64,
 }
 
-fn dot(a: &[f64], b: &[f64]) -> f64 {
-    ordered_sum(a.len(), |i| a[i] * b[i])
+impl cg::Operator for HeatSystem<'_> {
+    type Element = f64;
+
+    /// ((C + τ L) x)ᵢ for every particle, into `out`.
+    fn apply(&self, x: &[f64], out: &mut [f64]) {
+        let HeatSystem { fluid, pair_conductance, external_conductance, capacity, thermal_dt, .. } = *self;
+        out.par_iter_mut().enumerate().for_each(|(i, o)| {
+            let start = fluid.neighbours.offsets[i] as usize;
+            let xi = x[i];
+            let laplacian: f64 = fluid.neighbours.of(i).iter().enumerate().map(|(k, &j)| pair_conductance[start + k] * (xi - x[j as usize])).sum();
+            *o = capacity[i] * xi + thermal_dt * (laplacian + external_conductance[i] * xi);
+        });
+    }
+
+    fn precondition(&self, i: usize, residual: f64) -> f64 {
+        residual / self.diagonal[i]
+    }
+
+    fn weight(&self, _: usize) -> f64 {
+        1.0
+    }
 }
 
 /// The size of one implicit heat step.
@@ -189,13 +197,13 @@ pub fn solve(
     temperature: &mut [f64],
     external_power: &mut Vec<f64>,
     scratch: &mut HeatSolverScratch,
-) -> HeatSolveReport {
+) -> SolveReport {
     let HeatStep { particle_spacing, thermal_dt } = step;
     let n = fluid.len();
     assemble(fluid, boundary, terms, particle_spacing, temperature, scratch);
-    for v in [&mut scratch.diagonal, &mut scratch.change, &mut scratch.residual, &mut scratch.direction, &mut scratch.preconditioned, &mut scratch.product] {
-        v.resize(n, 0.0);
-    }
+    scratch.diagonal.resize(n, 0.0);
+    scratch.change.resize(n, 0.0);
+    scratch.vectors.resize(n);
     external_power.resize(n, 0.0);
     {
         let HeatSolverScratch { pair_conductance, external_conductance, capacity, diagonal, .. } = &mut *scratch;
@@ -205,43 +213,20 @@ pub fn solve(
             *d = capacity[i] + thermal_dt * (pair_conductance[start..end].iter().sum::<f64>() + external_conductance[i]);
         });
     }
-    // Right-hand side τ q(T), in `residual` (the residual of the initial guess ΔT = 0).
-    let mut flow = std::mem::take(&mut scratch.residual);
+    // Right-hand side τ q(T), in the residual (that of the initial guess ΔT = 0).
+    let mut flow = std::mem::take(&mut scratch.vectors.residual);
     heat_flow(fluid, scratch, temperature, &mut flow);
     flow.par_iter_mut().for_each(|q| *q *= thermal_dt);
-    scratch.residual = flow;
-    let HeatSolverScratch { pair_conductance, external_conductance, capacity, diagonal, change, residual, direction, preconditioned, product, .. } = &mut *scratch;
-    let parts = (pair_conductance.as_slice(), external_conductance.as_slice(), capacity.as_slice());
-    let rhs_norm = dot(residual, residual).sqrt();
+    scratch.vectors.residual = flow;
+    let HeatSolverScratch { pair_conductance, external_conductance, capacity, diagonal, change, vectors, .. } = &mut *scratch;
     change.fill(0.0);
-    let mut iterations = 0;
-    let mut residual_norm = rhs_norm;
-    if rhs_norm > 0.0 {
-        preconditioned.par_iter_mut().zip(residual.par_iter()).zip(diagonal.par_iter()).for_each(|((z, r), d)| *z = r / d);
-        direction.copy_from_slice(preconditioned);
-        let mut rz = dot(residual, preconditioned);
-        while residual_norm > TOLERANCE * rhs_norm && iterations < MAX_ITERATIONS {
-            apply(fluid, parts, thermal_dt, direction, product);
-            let curvature = dot(direction, product);
-            if curvature <= 0.0 {
-                break;
-            }
-            let alpha = rz / curvature;
-            change.par_iter_mut().zip(direction.par_iter()).for_each(|(x, d)| *x += alpha * d);
-            residual.par_iter_mut().zip(product.par_iter()).for_each(|(r, p)| *r -= alpha * p);
-            preconditioned.par_iter_mut().zip(residual.par_iter()).zip(diagonal.par_iter()).for_each(|((z, r), d)| *z = r / d);
-            let rz_next = dot(residual, preconditioned);
-            let beta = rz_next / rz;
-            rz = rz_next;
-            direction.par_iter_mut().zip(preconditioned.par_iter()).for_each(|(d, z)| *d = z + beta * *d);
-            residual_norm = dot(residual, residual).sqrt();
-            iterations += 1;
-        }
-    }
-    // The flux form at T* = T + ΔT (see the module doc): `product` holds T*, `residual` q(T*).
-    product.par_iter_mut().zip(temperature.par_iter()).zip(change.par_iter()).for_each(|((t_star, t), dt)| *t_star = t + dt);
-    let t_star = std::mem::take(product);
-    let mut flow = std::mem::take(residual);
+    let system = HeatSystem { fluid, pair_conductance, external_conductance, capacity, diagonal, thermal_dt };
+    let report = cg::solve(&system, cg::Stop { tolerance: TOLERANCE, max_iterations: MAX_ITERATIONS, rhs_norm: None }, change, vectors);
+    // The flux form at T* = T + ΔT (see the module doc): the product vector holds T*, the
+    // residual q(T*).
+    let mut t_star = std::mem::take(&mut vectors.product);
+    t_star.par_iter_mut().zip(temperature.par_iter()).zip(change.par_iter()).for_each(|((t_star, t), dt)| *t_star = t + dt);
+    let mut flow = std::mem::take(&mut vectors.residual);
     heat_flow(fluid, scratch, &t_star, &mut flow);
     let (external_conductance, external_source) = (&scratch.external_conductance, &scratch.external_source);
     temperature.par_iter_mut().zip(external_power.par_iter_mut()).enumerate().for_each(|(i, (t, power))| {
@@ -251,7 +236,7 @@ pub fn solve(
         *t = material.temperature_after(*t, thermal_dt * flow[i] / f64::from(fluid.mass[i]));
         *power = external_source[i] - external_conductance[i] * t_star[i];
     });
-    scratch.product = t_star;
-    scratch.residual = flow;
-    HeatSolveReport { iterations, relative_residual: if rhs_norm > 0.0 { residual_norm / rhs_norm } else { 0.0 } }
+    scratch.vectors.product = t_star;
+    scratch.vectors.residual = flow;
+    report
 }

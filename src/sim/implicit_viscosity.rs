@@ -15,7 +15,8 @@
 use glam::{Mat3, Vec3, Vec3A};
 use rayon::prelude::*;
 
-use super::sum::{CHUNK as SUM_CHUNK, ordered_sum};
+use super::cg::{self, SolveReport};
+use super::sum::ordered_sum;
 use super::view::{BoundaryView, FluidView};
 use super::viscosity::ViscousTerms;
 use crate::scene::ViscousOperator;
@@ -23,10 +24,7 @@ use crate::scene::ViscousOperator;
 /// Working vectors of the solver, reused between steps.
 #[derive(Debug, Default)]
 pub struct ViscositySolverScratch {
-    residual: Vec<Vec3>,
-    direction: Vec<Vec3>,
-    preconditioned: Vec<Vec3>,
-    product: Vec<Vec3>,
+    vectors: cg::Vectors<Vec3>,
     block_inverse: Vec<Mat3>,
     /// v* + dt s.
     shifted_rhs: Vec<Vec3>,
@@ -39,7 +37,7 @@ pub struct ViscositySolverScratch {
 impl ViscositySolverScratch {
     /// Bytes per particle: the four CG vectors, the block-Jacobi inverse and the shifted right-hand side
     /// ([`super::memory`]).
-    pub const BYTES_PER_PARTICLE: usize = 5 * size_of::<Vec3>() + size_of::<Mat3>();
+    pub const BYTES_PER_PARTICLE: usize = cg::Vectors::<Vec3>::BYTES_PER_ROW + size_of::<Vec3>() + size_of::<Mat3>();
     /// Bytes per fluid pair: the pair weight.
     pub const BYTES_PER_PAIR: usize = size_of::<f32>();
     /// Bytes per fluid–boundary pair: the wall weight.
@@ -56,15 +54,6 @@ impl ViscositySolverScratch {
     pub fn weights(&self) -> (&[f32], &[f32]) {
         (&self.pair_weight, &self.boundary_weight)
     }
-}
-
-/// The outcome of one solve.
-#[derive(Debug, Clone, Copy, Default, PartialEq)]
-pub struct SolveReport {
-    /// CG iterations taken.
-    pub iterations: u32,
-    /// Final ‖r‖/‖b‖ (mass-weighted).
-    pub relative_residual: f64,
 }
 
 /// The pair weights of the operator, fixed for the solve (η lagged, positions at the start of
@@ -182,7 +171,8 @@ fn apply(fluid: FluidView<'_>, boundary: BoundaryView<'_>, terms: ViscousTerms<'
 /// Reads `fluid`, `terms`, `rigid`, the weights left in `scratch`; writes `velocity` of the
 /// rigid rows (through the scratch's product vector, free after the solve).
 pub fn react_on_rigid_rows(fluid: FluidView<'_>, terms: ViscousTerms<'_>, rigid: &[bool], dt: f32, velocity: &mut [Vec3], scratch: &mut ViscositySolverScratch) {
-    let ViscositySolverScratch { pair_weight: pair, product: reaction, .. } = scratch;
+    let ViscositySolverScratch { pair_weight: pair, vectors, .. } = scratch;
+    let reaction = &mut vectors.product;
     if rigid.is_empty() || pair.len() != fluid.neighbours.indices.len() {
         return;
     }
@@ -211,44 +201,39 @@ pub fn react_on_rigid_rows(fluid: FluidView<'_>, terms: ViscousTerms<'_>, rigid:
     velocity.par_iter_mut().zip(reaction.par_iter()).for_each(|(v, change)| *v += *change);
 }
 
-/// Mass-weighted dot product Σ mᵢ aᵢ·bᵢ in f64.
-fn dot(mass: &[f32], a: &[Vec3], b: &[Vec3]) -> f64 {
-    ordered_sum(a.len(), |i| f64::from(mass[i]) * f64::from(a[i].dot(b[i])))
-}
-
-/// What one CG update reads: the step length α, the masses, the search direction d, its product
-/// (I − dt A) d, and the block-Jacobi inverses.
-struct Update<'a> {
-    alpha: f32,
-    mass: &'a [f32],
-    direction: &'a [Vec3],
-    product: &'a [Vec3],
+/// (I − dt A) on the fluid rows, in the mass-weighted product, with the block-Jacobi
+/// preconditioner: the system [`solve`] hands to [`cg::solve`].
+struct ViscousSystem<'a> {
+    fluid: FluidView<'a>,
+    boundary: BoundaryView<'a>,
+    terms: ViscousTerms<'a>,
+    weights: (&'a [f32], &'a [f32]),
+    dt: f32,
     block_inverse: &'a [Mat3],
 }
 
-/// One pass of a CG iteration: v += α d, r −= α (I − dt A) d, z = B⁻¹ r; returns (r·z, r·r)
-/// mass-weighted. The sums are [`dot`]'s, chunk for chunk and term for term ([`ordered_sum`]'s
-/// chunks, each folded from −0 as `Iterator::sum` folds), so fusing the four passes into one
-/// changes no bit.
-fn update(step: Update<'_>, velocity: &mut [Vec3], residual: &mut [Vec3], preconditioned: &mut [Vec3]) -> (f64, f64) {
-    let Update { alpha, mass, direction, product, block_inverse } = step;
-    let chunks = velocity.par_chunks_mut(SUM_CHUNK).zip(residual.par_chunks_mut(SUM_CHUNK)).zip(preconditioned.par_chunks_mut(SUM_CHUNK));
-    let partial: Vec<(f64, f64)> = chunks
-        .enumerate()
-        .map(|(chunk, ((v, r), z))| {
-            let (mut rz, mut rr) = (-0.0f64, -0.0f64);
-            for k in 0..v.len() {
-                let i = chunk * SUM_CHUNK + k;
-                v[k] += alpha * direction[i];
-                r[k] -= alpha * product[i];
-                z[k] = block_inverse[i] * r[k];
-                rz += f64::from(mass[i]) * f64::from(r[k].dot(z[k]));
-                rr += f64::from(mass[i]) * f64::from(r[k].dot(r[k]));
-            }
-            (rz, rr)
-        })
-        .collect();
-    (partial.iter().map(|p| p.0).sum(), partial.iter().map(|p| p.1).sum())
+impl cg::Operator for ViscousSystem<'_> {
+    type Element = Vec3;
+
+    fn apply(&self, x: &[Vec3], out: &mut [Vec3]) {
+        apply(self.fluid, self.boundary, self.terms, self.weights, self.dt, x, out);
+        let fixed = self.terms.rigid;
+        if !fixed.is_empty() {
+            out.par_iter_mut().zip(fixed.par_iter()).for_each(|(p, &f)| {
+                if f {
+                    *p = Vec3::ZERO;
+                }
+            });
+        }
+    }
+
+    fn precondition(&self, i: usize, residual: Vec3) -> Vec3 {
+        self.block_inverse[i] * residual
+    }
+
+    fn weight(&self, i: usize) -> f64 {
+        f64::from(self.fluid.mass[i])
+    }
 }
 
 /// Step size and stopping rule of a solve.
@@ -282,53 +267,23 @@ pub fn solve(
 ) -> SolveReport {
     let SolveControl { dt, tolerance, max_iterations } = control;
     let n = rhs.len();
-    let ViscositySolverScratch { residual, direction, preconditioned, product, block_inverse, shifted_rhs, pair_weight, boundary_weight } = scratch;
-    for v in [&mut *residual, &mut *direction, &mut *preconditioned, &mut *product] {
-        v.resize(n, Vec3::ZERO);
-    }
+    let ViscositySolverScratch { vectors, block_inverse, shifted_rhs, pair_weight, boundary_weight } = scratch;
+    vectors.resize(n);
     debug_assert!(pair_weight.len() == fluid.neighbours.indices.len() && boundary_weight.len() == boundary.neighbours.indices.len());
     shift_rhs(fluid, terms, pair_weight, dt, rhs, shifted_rhs);
     let rhs = shifted_rhs.as_slice();
     let weights = (pair_weight.as_slice(), boundary_weight.as_slice());
     block_inverse.resize(n, Mat3::IDENTITY);
     block_inverse.par_iter_mut().enumerate().for_each(|(i, m)| *m = diagonal_block(i, fluid, boundary, terms, weights, dt).inverse());
-    let mass = fluid.mass;
+    let system = ViscousSystem { fluid, boundary, terms, weights, dt, block_inverse };
     let fixed = terms.rigid;
     let is_fixed = |i: usize| !fixed.is_empty() && fixed[i];
-    apply(fluid, boundary, terms, weights, dt, velocity, product);
-    residual.par_iter_mut().enumerate().for_each(|(i, r)| *r = if is_fixed(i) { Vec3::ZERO } else { rhs[i] - product[i] });
-    preconditioned.par_iter_mut().enumerate().for_each(|(i, z)| *z = block_inverse[i] * residual[i]);
-    direction.copy_from_slice(preconditioned);
-    let mut rz = dot(mass, residual, preconditioned);
-    let mut residual_norm = dot(mass, residual, residual).sqrt();
+    cg::Operator::apply(&system, velocity, &mut vectors.product);
+    let product = &vectors.product;
+    vectors.residual.par_iter_mut().enumerate().for_each(|(i, r)| *r = if is_fixed(i) { Vec3::ZERO } else { rhs[i] - product[i] });
     // The scale of the fluid rows' right-hand side; where it vanishes (fluid at rest beside a
     // moving rigid body) the first residual sets it.
+    let mass = fluid.mass;
     let free_rhs_norm = ordered_sum(n, |i| if is_fixed(i) { 0.0 } else { f64::from(mass[i]) * f64::from(rhs[i].length_squared()) }).sqrt();
-    let rhs_norm = if free_rhs_norm > 0.0 { free_rhs_norm } else { residual_norm };
-    if rhs_norm == 0.0 {
-        return SolveReport::default();
-    }
-    let mut iterations = 0;
-    while residual_norm > tolerance * rhs_norm && iterations < max_iterations {
-        apply(fluid, boundary, terms, weights, dt, direction, product);
-        if !fixed.is_empty() {
-            product.par_iter_mut().zip(fixed.par_iter()).for_each(|(p, &f)| {
-                if f {
-                    *p = Vec3::ZERO;
-                }
-            });
-        }
-        let curvature = dot(mass, direction, product);
-        if curvature <= 0.0 {
-            break;
-        }
-        let alpha = (rz / curvature) as f32;
-        let (rz_next, residual_squared) = update(Update { alpha, mass, direction, product, block_inverse }, velocity, residual, preconditioned);
-        let beta = (rz_next / rz) as f32;
-        rz = rz_next;
-        direction.par_iter_mut().zip(preconditioned.par_iter()).for_each(|(d, z)| *d = *z + beta * *d);
-        residual_norm = residual_squared.sqrt();
-        iterations += 1;
-    }
-    SolveReport { iterations, relative_residual: residual_norm / rhs_norm }
+    cg::solve(&system, cg::Stop { tolerance, max_iterations, rhs_norm: Some(free_rhs_norm) }, velocity, vectors)
 }

@@ -2,6 +2,7 @@
 //! flows (DESIGN.md §3). [`Simulation::step`] reads as the algorithm; each stage is a function of
 //! its own module whose doc says what it reads, what it writes and which paper it follows.
 
+pub mod cg;
 pub mod checkpoint;
 pub mod coincident;
 pub mod density;
@@ -33,7 +34,7 @@ mod simulation;
 pub use kernel::Kernel;
 pub use material::Material;
 pub use particles::{Boundary, Particles};
-pub use simulation::{Clock, HeatSettings, Settings, Simulation};
+pub use simulation::{Clock, HeatSettings, Settings, Simulation, SolverWork};
 pub use stats::{FrameStats, Stage, StageTimes};
 
 use std::path::PathBuf;

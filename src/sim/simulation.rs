@@ -115,17 +115,22 @@ pub struct Clock {
     pub steps: u64,
 }
 
-/// Solver work counted over a frame.
-#[derive(Debug, Clone, Copy, Default)]
-struct Counters {
-    cg_iterations: u32,
-    heat_iterations: u32,
-    pressure_iterations: u32,
-    divergence_iterations: u32,
-    density_solve_error: f32,
+/// Solver work counted since the last frame boundary ([`Simulation::solver_work`]).
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct SolverWork {
+    /// Implicit viscosity CG iterations.
+    pub cg_iterations: u32,
+    /// Implicit heat CG iterations.
+    pub heat_iterations: u32,
+    /// DFSPH constant-density iterations.
+    pub pressure_iterations: u32,
+    /// DFSPH divergence iterations.
+    pub divergence_iterations: u32,
+    /// The worst final mean error of a constant-density solve.
+    pub density_solve_error: f32,
 }
 
-impl Counters {
+impl SolverWork {
     /// Counts a constant-density solve: its iterations, and its final error if the worst yet.
     fn count_density_solve(&mut self, report: dfsph::PressureReport) {
         self.pressure_iterations += report.iterations;
@@ -183,7 +188,7 @@ pub struct Simulation {
     neighbours_current: bool,
     initial_thermal_energy: f64,
     heat_in: f64,
-    counters: Counters,
+    counters: SolverWork,
     frame_stats: FrameStats,
     run_times: StageTimes,
 }
@@ -392,7 +397,7 @@ impl Simulation {
             neighbours_current: false,
             initial_thermal_energy: 0.0,
             heat_in: 0.0,
-            counters: Counters::default(),
+            counters: SolverWork::default(),
             frame_stats: FrameStats::default(),
             run_times: StageTimes::default(),
         };
@@ -463,6 +468,12 @@ impl Simulation {
     /// Per-particle SPH density of the last step, kg/m³ (empty before the first step).
     pub fn density(&self) -> &[f32] {
         &self.scratch.density
+    }
+
+    /// The solvers' iterations since the last frame boundary: [`Simulation::advance_frame`] moves
+    /// them into the frame's statistics; steps taken with [`Simulation::step`] alone add up.
+    pub fn solver_work(&self) -> SolverWork {
+        self.counters
     }
 
     /// Per-particle pressure of the last step, Pa (empty without motion).
