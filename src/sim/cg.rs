@@ -167,7 +167,7 @@ pub fn solve<O: Operator>(operator: &O, stop: Stop, solution: &mut [O::Element],
 
 /// One pass of an iteration: x += α d, r −= α A d, z = B⁻¹ r; returns (⟨r, z⟩, ⟨r, r⟩). The sums
 /// are [`inner`]'s, chunk for chunk and term for term (each chunk folded from −0 as
-/// `Iterator::sum` folds), so the fused pass gives the bits of four.
+/// `Iterator::sum` folds), so the fused pass gives the bits of the separate passes.
 fn update<O: Operator>(
     operator: &O,
     alpha: <O::Element as Element>::Scalar,
