@@ -278,11 +278,12 @@ mod tests {
         let exact: Vec<f64> = (0..chain.weight.len()).map(|i| (i as f64 * 0.01).sin() + 0.5).collect();
         let (solution, report) = solve_for(&chain, &exact, Stop { tolerance: 1e-10, max_iterations: 2000, rhs_norm: None });
         assert!(report.relative_residual <= 1e-10, "{report:?}");
-        // The error is within the condition number (1 + 4 · 50 / 1 = 201 at most) times the
-        // relative residual.
-        let worst = solution.iter().zip(&exact).map(|(x, e)| (x - e).abs()).fold(0.0, f64::max);
-        assert!(worst < 201.0 * 1e-10 * 1.5, "worst error {worst:e}");
-        assert!(report.iterations > 1 && report.iterations < 200, "{report:?}");
+        assert!(report.iterations > 1, "{report:?}");
+        // A is self-adjoint in the weighted product with eigenvalues in [1, 1 + 4k/min w] =
+        // [1, 201], so the relative error is at most 201 times the true relative residual.
+        let error: Vec<f64> = solution.iter().zip(&exact).map(|(x, e)| x - e).collect();
+        let relative_error = (inner(&chain, &error, &error) / inner(&chain, &exact, &exact)).sqrt();
+        assert!(relative_error <= 201.0 * report.relative_residual, "relative error {relative_error:e}, {report:?}");
     }
 
     #[test]
@@ -291,9 +292,49 @@ mod tests {
         let exact: Vec<Vec3> = (0..chain.0.weight.len()).map(|i| Vec3::new((i as f32 * 0.01).sin(), (i as f32 * 0.003).cos(), 1.0)).collect();
         let (solution, report) = solve_for(&chain, &exact, Stop { tolerance: 1e-5, max_iterations: 500, rhs_norm: None });
         assert!(report.relative_residual <= 1e-5, "{report:?}");
-        // Condition number at most 81.
-        let worst = solution.iter().zip(&exact).map(|(x, e)| (*x - *e).length()).fold(0.0, f32::max);
-        assert!(worst < 81.0 * 1e-5 * 1.5, "worst error {worst:e}");
+        // Eigenvalues in [1, 1 + 4 · 20] = [1, 81]: the relative error is at most 81 times the
+        // relative residual, here the tolerance (the recurrence's residual carries f32 round-off).
+        let error: Vec<Vec3> = solution.iter().zip(&exact).map(|(x, e)| *x - *e).collect();
+        let relative_error = (inner(&chain, &error, &error) / inner(&chain, &exact, &exact)).sqrt();
+        assert!(relative_error <= 81.0 * 1e-5, "relative error {relative_error:e}, {report:?}");
+    }
+
+    /// A diagonal system with three distinct entries, unpreconditioned, with varying weights.
+    struct ThreeEigenvalues {
+        weight: Vec<f64>,
+    }
+
+    impl ThreeEigenvalues {
+        fn entry(i: usize) -> f64 {
+            [1.0, 2.0, 5.0][i % 3]
+        }
+    }
+
+    impl Operator for ThreeEigenvalues {
+        type Element = f64;
+        fn apply(&self, x: &[f64], out: &mut [f64]) {
+            out.par_iter_mut().enumerate().for_each(|(i, o)| *o = Self::entry(i) * x[i]);
+        }
+        fn precondition(&self, _: usize, residual: f64) -> f64 {
+            residual
+        }
+        fn weight(&self, i: usize) -> f64 {
+            self.weight[i]
+        }
+    }
+
+    /// CG's defining property (Saad 2003, §6.11): in exact arithmetic it ends after as many
+    /// iterations as the operator has distinct eigenvalues; a steepest descent or a wrong β
+    /// only converges geometrically.
+    #[test]
+    fn converges_in_as_many_iterations_as_distinct_eigenvalues() {
+        let n = 2 * CHUNK + 1000;
+        let system = ThreeEigenvalues { weight: (0..n).map(|i| 1.0 + (i % 7) as f64).collect() };
+        let exact: Vec<f64> = (0..n).map(|i| (i as f64 * 0.013).cos()).collect();
+        let (solution, report) = solve_for(&system, &exact, Stop { tolerance: 1e-12, max_iterations: 50, rhs_norm: None });
+        assert_eq!(report.iterations, 3, "{report:?}");
+        assert!(report.relative_residual <= 1e-12, "{report:?}");
+        assert!(solution.iter().zip(&exact).all(|(x, e)| (x - e).abs() <= 1e-12), "the solution differs from x_exact");
     }
 
     #[test]
