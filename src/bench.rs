@@ -17,6 +17,7 @@ pub mod levelset;
 pub mod memory;
 pub mod process;
 pub mod scale;
+pub mod splishsplash;
 pub mod stiff;
 pub mod usd;
 
@@ -241,6 +242,8 @@ pub struct BenchOptions {
     pub scale: bool,
     /// A splashsurf binary to run beside each level-set row ([`levelset::SPLASHSURF_ARGUMENTS`]).
     pub splashsurf: Option<std::path::PathBuf>,
+    /// A SPlisHSPlasH `SPHSimulator` to run after each DFSPH dam-break row ([`splishsplash`]).
+    pub splishsplash: Option<std::path::PathBuf>,
 }
 
 /// `uptime`'s three load averages, where /proc/loadavg can be read.
@@ -296,7 +299,14 @@ pub fn run_benchmarks(options: &BenchOptions) -> Result<BenchReport, Error> {
     }
     for (name, _) in compare::SCENES {
         if wanted(name) {
-            report.comparison.push(compare::run(name, options.time)?);
+            let mut result = compare::run(name, options.time)?;
+            if let Some(binary) = options.splishsplash.as_deref().filter(|_| splishsplash::has_anchor(name)) {
+                let ours_per_second = result.wall_seconds / result.simulated_seconds.max(f64::MIN_POSITIVE);
+                let threads = rayon::current_num_threads();
+                let spacing = compare::PARTICLE_SPACING;
+                result.splishsplash = splishsplash::run(binary, name, spacing, result.simulated_seconds, threads, ours_per_second)?;
+            }
+            report.comparison.push(result);
         }
     }
     #[cfg(feature = "openvdb")]

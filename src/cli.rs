@@ -76,6 +76,10 @@ enum Command {
         /// give the ratio (goal: ours no slower).
         #[arg(long, value_name = "BINARY")]
         splashsurf: Option<PathBuf>,
+        /// Run this SPlisHSPlasH SPHSimulator after each DFSPH dam-break row on the same scene and
+        /// give the ratio per simulated second (goal: ours at most half its time).
+        #[arg(long, value_name = "BINARY")]
+        splishsplash: Option<PathBuf>,
     },
     /// Renders a contact sheet of a point cache on the CPU (PNG): the level-set surface where the
     /// stage names `.vdb` files, the particles otherwise, coloured by temperature; one panel per frame.
@@ -195,7 +199,7 @@ fn execute(cli: Cli) -> anyhow::Result<()> {
         #[cfg(feature = "openvdb")]
         Command::Surface(args) => surface(args),
         Command::Check { scene } => check(&scene),
-        Command::Bench { steps, only, json, time, scale, particles, splashsurf } => {
+        Command::Bench { steps, only, json, time, scale, particles, splashsurf, splishsplash } => {
             if let Some(dir) = &particles {
                 for (name, count, _) in crate::bench::levelset::CASES {
                     let path = dir.join(format!("{name}.ply"));
@@ -203,7 +207,7 @@ fn execute(cli: Cli) -> anyhow::Result<()> {
                         .with_context(|| format!("--particles: cannot write {}", path.display()))?;
                 }
             }
-            let report = crate::bench::run_benchmarks(&crate::bench::BenchOptions { steps, only, time, scale, splashsurf })?;
+            let report = crate::bench::run_benchmarks(&crate::bench::BenchOptions { steps, only, time, scale, splashsurf, splishsplash })?;
             if json {
                 println!("{}", serde_json::to_string_pretty(&report)?);
             } else {

@@ -35,6 +35,9 @@ pub enum Error {
     /// A benchmark's child process could not be run or read.
     #[error(transparent)]
     Bench(#[from] crate::bench::memory::BenchError),
+    /// SPlisHSPlasH could not be run beside a benchmark, or its output read.
+    #[error(transparent)]
+    Anchor(#[from] crate::bench::splishsplash::AnchorError),
 }
 
 impl Error {
@@ -51,6 +54,7 @@ impl Error {
             Error::Surfacing(_) => true,
             Error::Validate(e) => matches!(e, crate::validate::ValidateError::Write { .. }),
             Error::Bench(_) => false,
+            Error::Anchor(e) => matches!(e, crate::bench::splishsplash::AnchorError::Start { .. }),
         }
     }
 }

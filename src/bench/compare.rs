@@ -22,6 +22,7 @@ use std::time::Instant;
 use serde::Serialize;
 
 use super::process::{self, PeakMemory};
+use super::splishsplash::AnchorRun;
 use crate::Error;
 use crate::run::{RunOptions, run_scene_with_meshes};
 use crate::scene::{self, Scene, SceneSource};
@@ -137,6 +138,8 @@ pub struct ComparisonResult {
     pub memory: PeakMemory,
     /// Peak resident bytes per particle.
     pub bytes_per_particle: f64,
+    /// SPlisHSPlasH's run of the same scene, after ours (`--splishsplash` only).
+    pub splishsplash: Option<AnchorRun>,
 }
 
 /// Accumulates the frame statistics of a run.
@@ -201,6 +204,7 @@ pub fn measure_simulation(name: &str, scene: &Scene) -> Result<ComparisonResult,
         export_share: None,
         memory,
         bytes_per_particle: memory.bytes_per_particle(particles),
+        splishsplash: None,
     })
 }
 
@@ -245,8 +249,12 @@ pub fn measure_demo(simulated_seconds: Option<f64>) -> Result<ComparisonResult, 
         export_share: Some(export_seconds / summary.wall_seconds),
         memory,
         bytes_per_particle: memory.bytes_per_particle(summary.particles),
+        splishsplash: None,
     })
 }
+
+/// The dam breaks' particle spacing, m (REFERENCES.md: SPlisHSPlasH's `particleRadius` 0.0125).
+pub const PARTICLE_SPACING: f64 = 0.025;
 
 /// The comparison scenes by name, with their default simulated interval, s.
 pub const SCENES: [(&str, f64); 7] = [
@@ -264,7 +272,7 @@ pub const SCENES: [(&str, f64); 7] = [
 pub fn run(name: &str, simulated_seconds: Option<f64>) -> Result<ComparisonResult, Error> {
     let default = SCENES.iter().find(|(n, _)| *n == name).map_or(1.0, |&(_, t)| t);
     let time = simulated_seconds.unwrap_or(default);
-    let spacing = 0.025;
+    let spacing = PARTICLE_SPACING;
     let dam_break = |pressure, nu| -> Result<ComparisonResult, Error> { measure_simulation(name, &dam_break_scene(pressure, nu, spacing, time)?) };
     match name {
         "dam_break_dfsph" => dam_break(DamBreakPressure::Dfsph, DamBreakFluid::Water),
@@ -280,6 +288,9 @@ pub fn run(name: &str, simulated_seconds: Option<f64>) -> Result<ComparisonResul
 /// The table of comparison results.
 pub fn table(results: &[ComparisonResult]) -> String {
     let mut out = String::from("comparison scenes (wall time of the simulated interval; density error = frame-end rho/rho0 - 1)\n");
+    if let Some(a) = results.iter().find_map(|r| r.splishsplash.as_ref()) {
+        out.push_str(&format!("SPlisHSPlasH runs after ours: {}\n", a.command));
+    }
     out.push_str(&format!(
         "{:<18} {:>9} {:>6} {:>9} {:>7} {:>9} {:>8} {:>7} {:>10} {:>10} {:>8}\n",
         "scene", "particles", "sim s", "wall s", "steps", "ms/step", "press it", "CG it", "err mean %", "err max %", "B/part"
@@ -308,6 +319,24 @@ pub fn table(results: &[ComparisonResult]) -> String {
             })
             .collect();
         out.push_str(&format!("    ms/step by stage: {}\n", stages.join(", ")));
+        if let Some(a) = &r.splishsplash {
+            out.push_str(&format!(
+                "    SPlisHSPlasH: {:.1} s for {:.3} s ({:.0} steps, {:.1} ms/step, {:.1} + {:.1} it), \
+                 err mean {:.3} %, max {:.2} %, median rho/rho0 - 1 {:.1} % -> {:.1} %; \
+                 ours / its per simulated second {:.2} (goal <= 0.5)\n",
+                a.step_seconds,
+                a.simulated_seconds,
+                a.steps,
+                1000.0 * a.step_seconds / a.steps.max(1.0),
+                a.pressure_iterations_per_step,
+                a.divergence_iterations_per_step,
+                100.0 * a.density_error_mean,
+                100.0 * a.density_error_max,
+                100.0 * a.median_density_first,
+                100.0 * a.median_density_last,
+                a.ratio
+            ));
+        }
         if let (Some(export), Some(share)) = (r.export_seconds, r.export_share) {
             out.push_str(&format!("    export {export:.1} s of {:.1} s wall ({:.1} %), setup {:.1} s\n", r.wall_seconds, 100.0 * share, r.setup_seconds));
         }
