@@ -9,6 +9,9 @@
 //! (−0.95, 0.5, 1.05) m in a box from (−2, −0.75, 0) to (2, 0.75, 3) m, particle spacing 0.025 m
 //! (40³ = 64,000 particles on our lattice, whose points sit half a spacing inside the block;
 //! SPlisHSPlasH fills the closed block with 39³ = 59,319), density 1000 kg/m³, dt up to 5 ms.
+//! SPlisHSPlasH gives each of its particles the volume 0.8 (2r)³, so its block starts at 800 kg/m³
+//! and packs itself down where it lands, where ours starts at its rest density
+//! ([`super::splishsplash`] reads its density back).
 //! The walls are free-slip here (`friction = 0`); SPlisHSPlasH's scene has no boundary viscosity.
 //! Its fluid is not inviscid: the scene file sets `viscosityMethod` 1 ("Standard viscosity",
 //! the pair Laplacian 10 ν Σⱼ Vⱼ (vᵢⱼ·xᵢⱼ)/(|xᵢⱼ|² + 0.01 h²) ∇Wᵢⱼ) with ν = 0.01 m²/s, which
