@@ -82,7 +82,7 @@ fn material(name: &str) -> Option<serde_json::Value> {
     Some(entry)
 }
 
-/// Whether `name` has a SPlisHSPlasH counterpart ([`material`]).
+/// Whether `name` has a SPlisHSPlasH counterpart (a DFSPH dam break).
 pub fn has_anchor(name: &str) -> bool {
     material(name).is_some()
 }
