@@ -300,11 +300,15 @@ pub fn run_benchmarks(options: &BenchOptions) -> Result<BenchReport, Error> {
     for (name, _) in compare::SCENES {
         if wanted(name) {
             let mut result = compare::run(name, options.time)?;
-            if let Some(binary) = options.splishsplash.as_deref().filter(|_| splishsplash::has_anchor(name)) {
-                let ours_per_second = result.wall_seconds / result.simulated_seconds.max(f64::MIN_POSITIVE);
-                let threads = rayon::current_num_threads();
-                let spacing = compare::PARTICLE_SPACING;
-                result.splishsplash = splishsplash::run(binary, name, spacing, result.simulated_seconds, threads, ours_per_second)?;
+            if let Some(binary) = options.splishsplash.as_deref() {
+                result.splishsplash = splishsplash::run(&splishsplash::AnchorRequest {
+                    binary,
+                    name,
+                    particle_spacing: compare::PARTICLE_SPACING,
+                    simulated_seconds: result.simulated_seconds,
+                    threads: rayon::current_num_threads(),
+                    ours_per_second: result.wall_seconds / result.simulated_seconds.max(f64::MIN_POSITIVE),
+                })?;
             }
             report.comparison.push(result);
         }

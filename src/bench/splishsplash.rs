@@ -82,11 +82,6 @@ fn material(name: &str) -> Option<serde_json::Value> {
     Some(entry)
 }
 
-/// Whether `name` has a SPlisHSPlasH counterpart (a DFSPH dam break).
-pub fn has_anchor(name: &str) -> bool {
-    material(name).is_some()
-}
-
 /// SPlisHSPlasH's scene file for the dam-break row `name` at `particle_spacing` (m), the walls
 /// read from `box_model` (a unit cube).
 pub fn scene_json(name: &str, particle_spacing: f64, box_model: &Path) -> Option<serde_json::Value> {
@@ -250,37 +245,39 @@ pub fn density_measures(frames: &[Vec<f32>]) -> Option<(f64, f64, f64, f64)> {
     Some((mean_sum / later.len() as f64, max, median(&frames[0])?, median(later.last()?)?))
 }
 
-/// Runs `binary` on the SPlisHSPlasH counterpart of the dam-break row `name` over
-/// `simulated_seconds` with `threads` OpenMP threads, in a temporary directory removed after;
-/// `ours_per_second` is our wall time per simulated second. `None` for a row without a counterpart.
-pub fn run(
-    binary: &Path,
-    name: &str,
-    particle_spacing: f64,
-    simulated_seconds: f64,
-    threads: usize,
-    ours_per_second: f64,
-) -> Result<Option<AnchorRun>, AnchorError> {
-    let dir = std::env::temp_dir().join(format!("viscomelt-bench-splishsplash-{}-{name}", std::process::id()));
-    let result = run_in(&dir, binary, name, particle_spacing, simulated_seconds, threads, ours_per_second);
-    let _ = std::fs::remove_dir_all(&dir);
-    result
+/// One SPlisHSPlasH run beside a dam-break row.
+#[derive(Debug, Clone, Copy)]
+pub struct AnchorRequest<'a> {
+    /// Its `SPHSimulator`.
+    pub binary: &'a Path,
+    /// Our dam-break row (only the DFSPH ones have a counterpart).
+    pub name: &'a str,
+    /// m.
+    pub particle_spacing: f64,
+    /// s.
+    pub simulated_seconds: f64,
+    /// Its OpenMP threads.
+    pub threads: usize,
+    /// Our wall time per simulated second, for the ratio.
+    pub ours_per_second: f64,
 }
 
-fn run_in(
-    dir: &Path,
-    binary: &Path,
-    name: &str,
-    particle_spacing: f64,
-    simulated_seconds: f64,
-    threads: usize,
-    ours_per_second: f64,
-) -> Result<Option<AnchorRun>, AnchorError> {
+/// Runs the request in a temporary directory removed after; `None` for a row without a
+/// counterpart (nothing is run or written then).
+pub fn run(request: &AnchorRequest<'_>) -> Result<Option<AnchorRun>, AnchorError> {
+    let dir = std::env::temp_dir().join(format!("viscomelt-bench-splishsplash-{}-{}", std::process::id(), request.name));
+    let model = dir.join("unit_box.obj");
+    let Some(scene) = scene_json(request.name, request.particle_spacing, &model) else { return Ok(None) };
+    let result = run_in(&dir, &model, &scene, request);
+    let _ = std::fs::remove_dir_all(&dir);
+    result.map(Some)
+}
+
+fn run_in(dir: &Path, model: &Path, scene: &serde_json::Value, request: &AnchorRequest<'_>) -> Result<AnchorRun, AnchorError> {
+    let AnchorRequest { binary, name, simulated_seconds, threads, ours_per_second, .. } = *request;
     let write = |path: PathBuf, text: &str| std::fs::write(&path, text).map_err(|error| AnchorError::Write { path, error });
     std::fs::create_dir_all(dir).map_err(|error| AnchorError::Write { path: dir.to_path_buf(), error })?;
-    let model = dir.join("unit_box.obj");
-    write(model.clone(), UNIT_BOX_OBJ)?;
-    let Some(scene) = scene_json(name, particle_spacing, &model) else { return Ok(None) };
+    write(model.to_path_buf(), UNIT_BOX_OBJ)?;
     let scene_file = dir.join(format!("{name}.json"));
     write(scene_file.clone(), &scene.to_string())?;
     let output_dir = dir.join("output");
@@ -300,7 +297,7 @@ fn run_in(
         density_measures(&frames).ok_or_else(|| unreadable("fewer than two exported frames".to_owned()))?;
     let step_seconds = totals.step_ms / 1000.0;
     let steps = totals.pressure_iterations / totals.pressure_iterations_per_step.max(f64::MIN_POSITIVE);
-    Ok(Some(AnchorRun {
+    Ok(AnchorRun {
         command: shown.clone(),
         simulated_seconds: totals.simulated_seconds,
         step_seconds,
@@ -312,7 +309,7 @@ fn run_in(
         median_density_first,
         median_density_last,
         ratio: ours_per_second / (step_seconds / totals.simulated_seconds.max(f64::MIN_POSITIVE)),
-    }))
+    })
 }
 
 /// The density of every `ParticleData_Fluid_N.vtk` in `dir`, in frame order.
@@ -430,7 +427,7 @@ Total number: DFSPH - iterationsV: 958\n";
         let nu100 = scene_json("dam_break_nu100", 0.025, Path::new("/box.obj")).expect("nu100");
         assert_eq!(nu100["Materials"][0]["Weiler et al. 2018"]["viscosity"], 100.0);
         assert_eq!(scene_json("dam_break_nu0_01", 0.025, Path::new("/b.obj")).expect("shipped")["Materials"][0]["Standard viscosity"]["viscosity"], 0.01);
-        assert!(!has_anchor("dam_break_wcsph"));
-        assert!(!has_anchor("demo"));
+        assert!(scene_json("dam_break_wcsph", 0.025, Path::new("/b.obj")).is_none());
+        assert!(scene_json("demo", 0.025, Path::new("/b.obj")).is_none());
     }
 }
